@@ -1,0 +1,29 @@
+"""smoothsynth's engine: all computation, no user interface.
+
+The public API is re-exported here; later modules build on these names.
+"""
+
+from engine.curves import (
+    Affine,
+    CurveError,
+    Normalization,
+    eval_bspline,
+    fit_bspline,
+    is_closed,
+    load_curve,
+    normalization,
+    resample_arclength,
+    target_points,
+)
+from engine.mechanism import Mechanism, MechanismError, format_dsl, parse_dsl
+from engine.selection import PRESETS, Weights, pareto_front, scores, select, weights_for
+from engine.simulation import BatchMotion, Motion, simulate, simulate_batch
+from engine.topologies import TYPES, get_topology
+
+__all__ = [
+    "TYPES", "get_topology", "Mechanism", "MechanismError", "format_dsl", "parse_dsl",
+    "Motion", "BatchMotion", "simulate", "simulate_batch",
+    "CurveError", "load_curve", "resample_arclength", "is_closed", "fit_bspline", "eval_bspline",
+    "target_points", "Normalization", "normalization", "Affine",
+    "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
+]

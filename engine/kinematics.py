@@ -1,0 +1,379 @@
+"""Numba kernels that move a mechanism through its input motion.
+
+One generic kernel runs every type from its compiled plan (`engine.topologies.Plan`). All
+positions are float64 in the mechanism's own units; angles in radians. The conventions are
+those of `shared/reference/README.md`:
+
+- the crank (joint 1, and any joint on the crank link) turns about joint 0 by 2 pi / steps
+  counter-clockwise per step; step 0 is the initial pose;
+- a dyad joint is the circle-circle intersection nearest the linear extrapolation of its last
+  two positions (the last position alone at the first step of a run);
+- a joint on a link with two joints already known is placed rigidly (never mirrored);
+- a block of joints with no dyad order is solved by Newton's method on its link lengths,
+  started from the extrapolated positions;
+- when the crank cannot turn further, the run stops; the crank then runs the other way from
+  the initial pose until it locks again (at most `steps` poses in all), and the poses are
+  ordered by crank angle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from engine.topologies import OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, OP_SLOT
+
+# parameter columns per op (float64 rows of 6)
+_NEWTON_ITERS = 40
+_RRRP_MIN, _RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
+_RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def op_params(ops, block_pairs, init):
+    """Per-op constants from the initial pose `init` (n_internal, 2).
+
+    Returns (params (n_ops, 6), block_len (k,)); lengths in mechanism units.
+    """
+    n_ops = ops.shape[0]
+    p = np.zeros((n_ops, 6))
+    for i in range(n_ops):
+        op, t, a, b = ops[i, 0], ops[i, 1], ops[i, 2], ops[i, 3]
+        if op == OP_CRANK:
+            p[i, 0] = init[t, 0] - init[0, 0]
+            p[i, 1] = init[t, 1] - init[0, 1]
+        elif op == OP_DYAD:
+            p[i, 0] = np.hypot(init[t, 0] - init[a, 0], init[t, 1] - init[a, 1])
+            p[i, 1] = np.hypot(init[t, 0] - init[b, 0], init[t, 1] - init[b, 1])
+        elif op == OP_RIGID:
+            ex, ey = init[b, 0] - init[a, 0], init[b, 1] - init[a, 1]
+            el = np.hypot(ex, ey)
+            ux, uy = ex / el, ey / el
+            rx, ry = init[t, 0] - init[a, 0], init[t, 1] - init[a, 1]
+            p[i, 0] = rx * ux + ry * uy
+            p[i, 1] = ux * ry - uy * rx
+        elif op == OP_SLIDE:
+            ex, ey = init[b, 0] - init[a, 0], init[b, 1] - init[a, 1]
+            el = np.hypot(ex, ey)
+            p[i, 0] = np.hypot(init[t, 0] - init[1, 0], init[t, 1] - init[1, 1])
+            p[i, 1] = ex / el
+            p[i, 2] = ey / el
+            p[i, 3] = el
+        elif op == OP_SLOT:
+            # slot through ground joint a (=2) along u0 = (j3 - j2)/L; coupler carries j1, j4
+            ex, ey = init[t, 0] - init[a, 0], init[t, 1] - init[a, 1]
+            el = np.hypot(ex, ey)
+            ux, uy = ex / el, ey / el
+            dx, dy = init[a, 0] - init[1, 0], init[a, 1] - init[1, 1]
+            p[i, 0] = ux * dy - uy * dx  # signed offset h of the slot line from joint 1
+            p[i, 1] = ux * dx + uy * dy  # initial slide s0 (position of j2 along the slot)
+            p[i, 2] = el
+            qx, qy = init[b, 0] - init[1, 0], init[b, 1] - init[1, 1]
+            p[i, 3] = qx * ux + qy * uy  # joint 4 in the slot frame at joint 1
+            p[i, 4] = ux * qy - uy * qx
+    k = block_pairs.shape[0]
+    blen = np.zeros(k)
+    for q in range(k):
+        a, b = block_pairs[q, 0], block_pairs[q, 1]
+        blen[q] = np.hypot(init[a, 0] - init[b, 0], init[a, 1] - init[b, 1])
+    return p, blen
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _solve_block(pos, guess, block_joints, block_pairs, blen, scale):
+    """Newton on the block's link lengths from `guess`; writes `pos`. Returns success."""
+    m = block_joints.shape[0]
+    nv = 2 * m
+    slot = np.full(pos.shape[0], -1, np.int64)
+    for i in range(m):
+        slot[block_joints[i]] = i
+        pos[block_joints[i], 0] = guess[block_joints[i], 0]
+        pos[block_joints[i], 1] = guess[block_joints[i], 1]
+    J = np.zeros((nv, nv))
+    r = np.zeros(nv)
+    tol = 1e-13 * scale * scale
+    for it in range(_NEWTON_ITERS):
+        J[:, :] = 0.0
+        worst = 0.0
+        for q in range(nv):
+            a, b = block_pairs[q, 0], block_pairs[q, 1]
+            dx, dy = pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1]
+            r[q] = -0.5 * (dx * dx + dy * dy - blen[q] * blen[q])
+            if abs(r[q]) > worst:
+                worst = abs(r[q])
+            if slot[a] >= 0:
+                J[q, 2 * slot[a]] = dx
+                J[q, 2 * slot[a] + 1] = dy
+            if slot[b] >= 0:
+                J[q, 2 * slot[b]] = -dx
+                J[q, 2 * slot[b] + 1] = -dy
+        if worst <= tol:
+            return True
+        # Gaussian elimination with partial pivoting (tiny system)
+        for c in range(nv):
+            piv = c
+            for rr in range(c + 1, nv):
+                if abs(J[rr, c]) > abs(J[piv, c]):
+                    piv = rr
+            if abs(J[piv, c]) < 1e-14 * scale:
+                return False
+            if piv != c:
+                for cc in range(nv):
+                    J[c, cc], J[piv, cc] = J[piv, cc], J[c, cc]
+                r[c], r[piv] = r[piv], r[c]
+            for rr in range(c + 1, nv):
+                f = J[rr, c] / J[c, c]
+                for cc in range(c, nv):
+                    J[rr, cc] -= f * J[c, cc]
+                r[rr] -= f * r[c]
+        for c in range(nv - 1, -1, -1):
+            acc = r[c]
+            for cc in range(c + 1, nv):
+                acc -= J[c, cc] * r[cc]
+            r[c] = acc / J[c, c]
+        for i in range(m):
+            j = block_joints[i]
+            pos[j, 0] += r[2 * i]
+            pos[j, 1] += r[2 * i + 1]
+    return False
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _guess(p1, p2, g, j, k, lane):
+    """Linear extrapolation of joint j's coordinate k from the last two poses (g = 1.0), or
+    the last pose alone (g = 0.0)."""
+    return p1[j, k, lane] + g * (p1[j, k, lane] - p2[j, k, lane])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
+               pos, p1, p2, have2, c, s, ok):
+    """Place every joint of L mechanisms (lanes) at crank rotation (c, s) = (cos, sin).
+
+    pos, p1, p2: (n_internal, 2, L) this pose (ground joints already set) and the last two.
+    params: (n_ops, 6, L); blen: (k, L); tri_sign: (t, L); scale: (L,).
+    ok: (L,) bool, cleared for every lane that cannot reach this crank angle (it locks).
+    """
+    L = ok.shape[0]
+    g = 1.0 if have2 else 0.0
+    for i in range(ops.shape[0]):
+        op, t, a, b = ops[i, 0], ops[i, 1], ops[i, 2], ops[i, 3]
+        if op == OP_CRANK:
+            for l in range(L):
+                rx, ry = params[i, 0, l], params[i, 1, l]
+                pos[t, 0, l] = pos[0, 0, l] + c * rx - s * ry
+                pos[t, 1, l] = pos[0, 1, l] + s * rx + c * ry
+        elif op == OP_RIGID:
+            for l in range(L):
+                ex, ey = pos[b, 0, l] - pos[a, 0, l], pos[b, 1, l] - pos[a, 1, l]
+                inv = 1.0 / np.sqrt(ex * ex + ey * ey)
+                ux, uy = ex * inv, ey * inv
+                lx, ly = params[i, 0, l], params[i, 1, l]
+                pos[t, 0, l] = pos[a, 0, l] + lx * ux - ly * uy
+                pos[t, 1, l] = pos[a, 1, l] + lx * uy + ly * ux
+        elif op == OP_DYAD:
+            for l in range(L):
+                ra, rb = params[i, 0, l], params[i, 1, l]
+                dx, dy = pos[b, 0, l] - pos[a, 0, l], pos[b, 1, l] - pos[a, 1, l]
+                d2 = dx * dx + dy * dy
+                d = np.sqrt(d2)
+                along = (ra * ra - rb * rb + d2) / (2.0 * d)
+                h2 = ra * ra - along * along
+                ok[l] = ok[l] & (h2 >= 0.0) & (d > 0.0)
+                h = np.sqrt(max(h2, 0.0))
+                ux, uy = dx / d, dy / d
+                mx, my = pos[a, 0, l] + along * ux, pos[a, 1, l] + along * uy
+                x1, y1 = mx - h * uy, my + h * ux
+                x2, y2 = mx + h * uy, my - h * ux
+                gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
+                first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
+                pos[t, 0, l] = x1 if first else x2
+                pos[t, 1, l] = y1 if first else y2
+        elif op == OP_SLIDE:
+            for l in range(L):
+                # slider pin: on the line through joint a along u, at distance r from joint 1
+                rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
+                wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
+                proj = wx * ux + wy * uy
+                perp = ux * wy - uy * wx
+                h2 = rad * rad - perp * perp
+                h = np.sqrt(max(h2, 0.0))
+                gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
+                f1, f2 = proj - h, proj + h
+                x1, y1 = pos[a, 0, l] + f1 * ux, pos[a, 1, l] + f1 * uy
+                x2, y2 = pos[a, 0, l] + f2 * ux, pos[a, 1, l] + f2 * uy
+                first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
+                frac = (f1 if first else f2) / el
+                pos[t, 0, l] = x1 if first else x2
+                pos[t, 1, l] = y1 if first else y2
+                ok[l] = ok[l] & (h2 >= 0.0) & (frac >= _RRRP_MIN) & (frac <= _RRRP_MAX)
+        elif op == OP_SLOT:
+            for l in range(L):
+                h, s0, el = params[i, 0, l], params[i, 1, l], params[i, 2, l]
+                qx, qy = params[i, 3, l], params[i, 4, l]
+                dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
+                d = np.sqrt(dx * dx + dy * dy)
+                # slot direction u with cross(u, d) = h: d/|d| turned by -beta, sin(beta) = h/d
+                sb = h / d
+                cb = np.sqrt(max(0.0, 1.0 - sb * sb))
+                ex, ey = dx / d, dy / d
+                gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
+                u1x, u1y = ex * cb + ey * sb, ey * cb - ex * sb
+                u2x, u2y = -ex * cb + ey * sb, -ey * cb - ex * sb
+                e1 = (pos[a, 0, l] + el * u1x - gx) ** 2 + (pos[a, 1, l] + el * u1y - gy) ** 2
+                e2 = (pos[a, 0, l] + el * u2x - gx) ** 2 + (pos[a, 1, l] + el * u2y - gy) ** 2
+                ux = u1x if e1 <= e2 else u2x
+                uy = u1y if e1 <= e2 else u2y
+                slide = dx * ux + dy * uy
+                ok[l] = ok[l] & (d > 0.0) & (abs(h) <= d) & (abs(slide - s0) <= _RRPR_TRAVEL * el)
+                pos[t, 0, l], pos[t, 1, l] = pos[a, 0, l] + el * ux, pos[a, 1, l] + el * uy
+                pos[b, 0, l] = pos[1, 0, l] + qx * ux - qy * uy
+                pos[b, 1, l] = pos[1, 1, l] + qx * uy + qy * ux
+        elif op == OP_BLOCK:
+            n_int = pos.shape[0]
+            lp = np.empty((n_int, 2))
+            lg = np.empty((n_int, 2))
+            for l in range(L):
+                if not ok[l]:
+                    continue
+                for j in range(n_int):
+                    for k in range(2):
+                        lp[j, k] = pos[j, k, l]
+                        lg[j, k] = _guess(p1, p2, g, j, k, l)
+                ok[l] = _solve_block(lp, lg, block_joints, block_pairs, blen[:, l], scale[l])
+                for j in range(block_joints.shape[0]):
+                    jj = block_joints[j]
+                    pos[jj, 0, l], pos[jj, 1, l] = lp[jj, 0], lp[jj, 1]
+    for q in range(triangles.shape[0]):
+        i0, i1, i2 = triangles[q, 0], triangles[q, 1], triangles[q, 2]
+        for l in range(L):
+            area = ((pos[i1, 0, l] - pos[i0, 0, l]) * (pos[i2, 1, l] - pos[i0, 1, l])
+                    - (pos[i1, 1, l] - pos[i0, 1, l]) * (pos[i2, 0, l] - pos[i0, 0, l]))
+            ok[l] = ok[l] & (area * tri_sign[q, l] > 0.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale, init,
+              cos_t, sin_t, direction, n_max, alive, out, n_out):
+    """One run of L lanes from the initial pose init (n_internal, 2, L) in `direction`.
+
+    n_max: (L,) most poses past the initial one each lane may take; alive: (L,) lanes that
+    run. Pose k (k >= 1) of lane l goes to out[l, k - 1]. Returns (L,) poses reached.
+    """
+    L = alive.shape[0]
+    pos = init.copy()
+    p1 = init.copy()
+    p2 = init.copy()
+    reached = np.zeros(L, np.int64)
+    run = alive.copy()
+    ok = np.empty(L, np.bool_)
+    top = 0
+    for l in range(L):
+        if run[l]:
+            top = max(top, n_max[l])
+    for k in range(1, top + 1):
+        any_alive = False
+        for l in range(L):
+            run[l] = run[l] and k <= n_max[l]
+            ok[l] = run[l]
+            any_alive = any_alive or run[l]
+        if not any_alive:
+            break
+        _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
+                   pos, p1, p2, k > 1, cos_t[k], direction * sin_t[k], ok)
+        for l in range(L):
+            if run[l]:
+                if ok[l]:
+                    reached[l] = k
+                    for j in range(n_out):
+                        out[l, k - 1, j, 0] = pos[j, 0, l]
+                        out[l, k - 1, j, 1] = pos[j, 1, l]
+                else:
+                    run[l] = False
+        p2[:, :, :] = p1
+        p1[:, :, :] = pos
+    return reached
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start, L,
+                    cos_t, sin_t, n_out, poses, n_valid, n_back, closed):
+    """Simulate mechanisms start .. start+L-1 of inits (N, n_internal, 2) into poses."""
+    N, n_int = inits.shape[0], inits.shape[1]
+    steps = cos_t.shape[0]
+    n_ops, k_pairs, n_tri = ops.shape[0], block_pairs.shape[0], triangles.shape[0]
+    init = np.zeros((n_int, 2, L))
+    params = np.zeros((n_ops, 6, L))
+    blen = np.zeros((k_pairs, L))
+    tri_sign = np.zeros((n_tri, L))
+    scale = np.ones(L)
+    alive = np.zeros(L, np.bool_)
+    for l in range(L):
+        i = start + l
+        if i >= N or not ok[i]:
+            continue
+        alive[l] = True
+        p, bl = op_params(ops, block_pairs, inits[i])
+        params[:, :, l] = p
+        blen[:, l] = bl
+        sc = 0.0
+        for j in range(n_int):
+            init[j, 0, l], init[j, 1, l] = inits[i, j, 0], inits[i, j, 1]
+            sc = max(sc, abs(inits[i, j, 0] - inits[i, 0, 0]), abs(inits[i, j, 1] - inits[i, 0, 1]))
+        scale[l] = sc
+        for q in range(n_tri):
+            i0, i1, i2 = triangles[q, 0], triangles[q, 1], triangles[q, 2]
+            tri_sign[q, l] = np.sign(
+                (inits[i, i1, 0] - inits[i, i0, 0]) * (inits[i, i2, 1] - inits[i, i0, 1])
+                - (inits[i, i1, 1] - inits[i, i0, 1]) * (inits[i, i2, 0] - inits[i, i0, 0]))
+    fwd = np.empty((L, steps - 1, n_out, 2))
+    n_max = np.full(L, steps - 1, np.int64)
+    nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
+                   init, cos_t, sin_t, 1.0, n_max, alive, fwd, n_out)
+    back_alive = np.zeros(L, np.bool_)
+    for l in range(L):
+        back_alive[l] = alive[l] and nf[l] < steps - 1
+        n_max[l] = steps - 1 - nf[l]
+    bwd = np.empty((L, steps - 1, n_out, 2))
+    nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
+                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, n_out)
+    for l in range(L):
+        i = start + l
+        if not alive[l]:
+            continue
+        b = nb[l] if back_alive[l] else 0
+        n_valid[i] = b + 1 + nf[l]
+        n_back[i] = b
+        closed[i] = nf[l] == steps - 1
+        for r in range(b):  # backward poses, reversed, then the initial pose, then forward
+            for j in range(n_out):
+                poses[i, r, j, 0] = bwd[l, b - 1 - r, j, 0]
+                poses[i, r, j, 1] = bwd[l, b - 1 - r, j, 1]
+        for j in range(n_out):
+            poses[i, b, j, 0], poses[i, b, j, 1] = inits[i, j, 0], inits[i, j, 1]
+        for r in range(nf[l]):
+            for j in range(n_out):
+                poses[i, b + 1 + r, j, 0] = fwd[l, r, j, 0]
+                poses[i, b + 1 + r, j, 1] = fwd[l, r, j, 1]
+
+
+LANES = 16
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, sin_t, n_out, poses):
+    """Simulate inits (N, n_internal, 2) in parallel blocks of LANES; rows with not ok[i] skip.
+
+    cos_t, sin_t: (steps,) cos/sin of k * 2 pi / steps. poses: (N, steps, n_out, 2) output,
+    NaN-filled by the caller, ordered by crank angle. Returns (n_valid, n_backward, closed)
+    (N,) arrays: pose k of mechanism i has crank angle (k - n_backward[i]) * 2 pi / steps.
+    """
+    n = inits.shape[0]
+    n_valid = np.zeros(n, np.int64)
+    n_back = np.zeros(n, np.int64)
+    closed = np.zeros(n, np.bool_)
+    n_blocks = (n + LANES - 1) // LANES
+    for blk in prange(n_blocks):
+        _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
+                        cos_t, sin_t, n_out, poses, n_valid, n_back, closed)
+    return n_valid, n_back, closed

@@ -1,0 +1,159 @@
+"""Forward kinematics of the 24 types: `simulate` one mechanism, `simulate_batch` many.
+
+The kernels live in `engine.kinematics`; this module turns joints into the solver's internal
+pose (adding the RRRP slider pin) and wraps results in frozen dataclasses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from engine.kinematics import simulate_many
+from engine.mechanism import Mechanism, MechanismError, validate
+from engine.topologies import get_plan, get_topology
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A simulated motion.
+
+    poses: (n_valid, n_joints, 2) float64, user units, ordered by crank angle.
+    crank_angles: (n_valid,) float64, radians, counter-clockwise, 0 at the initial pose.
+    closed: True when the crank turned a full revolution (then n_valid == steps).
+    coupler: (n_valid, 2) the coupler joint's path (the coupler curve).
+    """
+
+    mech_type: str
+    poses: np.ndarray
+    crank_angles: np.ndarray
+    closed: bool
+
+    @property
+    def coupler(self) -> np.ndarray:
+        return self.poses[:, get_topology(self.mech_type).coupler]
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.poses.shape[0])
+
+    @property
+    def moves(self) -> bool:
+        """True when the mechanism reached at least 4 crank angles (enough to score)."""
+        return self.n_valid >= 4
+
+
+@dataclass(frozen=True)
+class BatchMotion:
+    """Many motions of one type.
+
+    poses: (N, steps, n_joints, 2) float64, NaN past n_valid[i] (and for invalid inputs).
+    n_valid: (N,) int64, 0 for an input that failed validation. n_backward: (N,) int64, the
+    poses before the initial one (pose k of mechanism i has crank angle
+    (k - n_backward[i]) * 2 pi / steps). closed: (N,) bool.
+    """
+
+    mech_type: str
+    poses: np.ndarray
+    n_valid: np.ndarray
+    n_backward: np.ndarray
+    closed: np.ndarray
+
+    @property
+    def coupler(self) -> np.ndarray:
+        """(N, steps, 2) coupler paths, NaN past n_valid."""
+        return self.poses[:, :, get_topology(self.mech_type).coupler]
+
+    def motion(self, i: int) -> Motion:
+        """Mechanism i's motion as a Motion."""
+        nv, steps = int(self.n_valid[i]), self.poses.shape[1]
+        angles = (np.arange(nv) - self.n_backward[i]) * (2 * np.pi / steps)
+        return Motion(self.mech_type, self.poses[i, :nv].copy(), angles, bool(self.closed[i]))
+
+
+@lru_cache(maxsize=8)
+def _angle_table(steps: int) -> tuple[np.ndarray, np.ndarray]:
+    k = np.arange(steps) * (2 * np.pi / steps)
+    c, s = np.cos(k), np.sin(k)
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return c, s
+
+
+def internal_pose(mech_type: str, joints: np.ndarray) -> np.ndarray:
+    """The solver's initial pose (..., n_internal, 2): joints plus the RRRP slider pin."""
+    plan = get_plan(mech_type)
+    n = get_topology(mech_type).n_joints
+    if plan.n_internal == n:
+        return np.ascontiguousarray(joints, dtype=np.float64)
+    out = np.empty(joints.shape[:-2] + (plan.n_internal, 2))
+    out[..., :n, :] = joints
+    out[..., 5, :] = 0.5 * (joints[..., 2, :] + joints[..., 3, :])  # slider starts mid-slot
+    return out
+
+
+def _check_steps(steps: int) -> int:
+    if int(steps) != steps or steps < 4:
+        raise ValueError(f"steps must be an integer >= 4, got {steps!r}")
+    return int(steps)
+
+
+def simulate(mech_type: str | Mechanism, joints: np.ndarray | None = None, steps: int = 360) -> Motion:
+    """Simulate one mechanism over its input motion.
+
+    mech_type: a type name with joints (n, 2) in user units, or a Mechanism (joints None).
+    steps: poses per crank revolution (the crank turns 360/steps degrees per step).
+    Raises MechanismError for invalid joints. A mechanism that cannot move returns a Motion
+    with only its initial pose (`moves` False).
+    """
+    if isinstance(mech_type, Mechanism):
+        mech_type, joints = mech_type.mech_type, mech_type.joints
+    steps = _check_steps(steps)
+    joints = np.asarray(joints, dtype=np.float64)
+    validate(mech_type, joints)
+    batch = simulate_batch(mech_type, joints[None], steps, check=False)
+    nv, nb, closed = int(batch.n_valid[0]), int(batch.n_backward[0]), bool(batch.closed[0])
+    poses = batch.poses[0]
+    angles = (np.arange(nv) - nb) * (2 * np.pi / steps)
+    return Motion(mech_type, poses[:nv].copy(), angles, bool(closed))
+
+
+def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
+    """(N,) bool: which rows of joints (N, n, 2) pass `engine.mechanism.validate`."""
+    ok = np.zeros(joints.shape[0], bool)
+    for i in range(joints.shape[0]):
+        try:
+            validate(mech_type, joints[i])
+            ok[i] = True
+        except MechanismError:
+            pass
+    return ok
+
+
+def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
+                   check: bool = True) -> BatchMotion:
+    """Simulate N mechanisms of one type in one parallel numba call.
+
+    joints: (N, n, 2) float64, user units. Rows that fail validation get n_valid 0 (no
+    exception). check=False skips the per-row validation (the caller guarantees distinct,
+    finite joints), which matters for data generation.
+    """
+    try:
+        n = get_topology(mech_type).n_joints
+    except KeyError as exc:
+        raise MechanismError(str(exc.args[0])) from None
+    steps = _check_steps(steps)
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (n, 2):
+        raise MechanismError(f"{mech_type}: joints must be (N, {n}, 2), got {joints.shape}")
+    plan = get_plan(mech_type)
+    ok = valid_mask(mech_type, joints) if check else np.isfinite(joints).all(axis=(1, 2))
+    inits = internal_pose(mech_type, np.where(ok[:, None, None], joints, 0.0))
+    poses = np.full((joints.shape[0], steps, n, 2), np.nan)
+    cos_t, sin_t = _angle_table(steps)
+    n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
+                                            plan.triangles, np.ascontiguousarray(inits), ok,
+                                            cos_t, sin_t, n, poses)
+    return BatchMotion(mech_type, poses, n_valid, n_back, closed)

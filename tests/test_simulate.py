@@ -1,0 +1,155 @@
+"""The simulator against the independent MotionGen reference (shared/reference)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import engine
+from engine.mechanism import MechanismError
+from engine.simulation import simulate, simulate_batch
+from engine.topologies import get_topology
+
+REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
+ITERATIVE = {"Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2"}
+SLIDERS = {"RRRP", "RRPR"}
+
+
+@pytest.fixture(scope="module")
+def ref():
+    if not REF.exists():
+        pytest.fail(f"reference data missing: {REF}")
+    data = np.load(REF)
+    return {k: data[k] for k in data.files}
+
+
+def _case(ref, i):
+    t = str(ref["type"][i])
+    n = get_topology(t).n_joints
+    joints = ref["joints"][i][:n]
+    return t, joints, ref["poses"][i][: ref["n_steps"][i], :n]
+
+
+def _crank_degrees(poses, joints):
+    """Crank angle (integer degrees, relative to the initial pose) of each reference pose."""
+    v = poses[:, 1] - poses[:, 0]
+    v0 = joints[1] - joints[0]
+    rel = np.arctan2(v[:, 1], v[:, 0]) - np.arctan2(v0[1], v0[0])
+    rel = np.unwrap(rel)
+    k0 = np.argmin(np.abs((rel + np.pi) % (2 * np.pi) - np.pi))  # the initial pose
+    rel -= 2 * np.pi * np.round(rel[k0] / (2 * np.pi))
+    return np.round(np.degrees(rel)).astype(int)
+
+
+def _cross(u, v):
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def test_reference_covers_all_types(ref):
+    assert set(ref["type"]) == set(engine.TYPES)
+    assert len(engine.TYPES) == 24
+
+
+@pytest.mark.parametrize("i", range(139))
+def test_matches_reference(ref, i):
+    t, joints, expected = _case(ref, i)
+    motion = engine.simulate(t, joints)
+    assert motion.closed == bool(ref["closed"][i])
+    assert np.all(np.isfinite(motion.poses))
+    size = float(np.hypot(*(joints.max(0) - joints.min(0))))  # bounding-box diagonal
+    if t not in ITERATIVE | SLIDERS:
+        assert motion.n_valid == len(expected)
+        np.testing.assert_allclose(motion.poses, expected, rtol=0, atol=1e-6)
+        return
+    tol = 5e-3 if t in SLIDERS else 1e-3
+    assert abs(motion.n_valid - len(expected)) <= 2
+    ours = np.round(np.degrees(motion.crank_angles)).astype(int)
+    theirs = _crank_degrees(expected, joints)
+    common, iu, ir = np.intersect1d(ours, theirs, return_indices=True)
+    assert len(common) >= len(expected) - 2
+    err = np.max(np.abs(motion.poses[iu] - expected[ir]))
+    assert err <= tol * size, f"{t}: max error {err:.3g} > {tol} x size {size:.3g}"
+
+
+@pytest.mark.parametrize("i", range(0, 139, 3))
+def test_links_rigid_and_angles_ordered(ref, i):
+    t, joints, _ = _case(ref, i)
+    motion = engine.simulate(t, joints)
+    topo = get_topology(t)
+    for link in topo.links:
+        given = [j for j in link if j < topo.n_joints]
+        for a_i, a in enumerate(given):
+            for b in given[a_i + 1:]:
+                lengths = np.hypot(*(motion.poses[:, a] - motion.poses[:, b]).T)
+                np.testing.assert_allclose(lengths, np.hypot(*(joints[a] - joints[b])),
+                                           rtol=0, atol=1e-9)
+    if topo.kind == "rrpr":  # joint 3 rides the block at its initial distance from joint 2
+        d = np.hypot(*(motion.poses[:, 3] - motion.poses[:, 2]).T)
+        np.testing.assert_allclose(d, np.hypot(*(joints[3] - joints[2])), atol=1e-9)
+    for q in topo.links:  # ternary links are never mirrored
+        if len([j for j in q if j < topo.n_joints]) == 3:
+            a, b, c = q
+            area = _cross(motion.poses[:, b] - motion.poses[:, a], motion.poses[:, c] - motion.poses[:, a])
+            a0 = _cross(joints[b] - joints[a], joints[c] - joints[a])
+            assert np.all(np.sign(area) == np.sign(a0))
+    steps = np.diff(np.degrees(motion.crank_angles))
+    np.testing.assert_allclose(steps, 1.0, atol=1e-9)
+    k0 = int(np.argmin(np.abs(motion.crank_angles)))
+    np.testing.assert_array_equal(motion.poses[k0], joints)  # the initial pose is inside
+
+
+def test_batch_equals_single(ref):
+    idx = [i for i in range(139) if ref["type"][i] == "Watt1T1A1"]
+    joints = np.stack([_case(ref, i)[1] for i in idx])
+    batch = simulate_batch("Watt1T1A1", joints)
+    for k, i in enumerate(idx):
+        single = simulate("Watt1T1A1", joints[k])
+        m = batch.motion(k)
+        np.testing.assert_array_equal(m.poses, single.poses)
+        assert m.closed == single.closed
+        assert np.all(np.isnan(batch.poses[k, m.n_valid:]))
+
+
+def test_steps_parameter():
+    joints = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
+    m = simulate("RRRR", joints, steps=90)
+    assert m.closed and m.n_valid == 90
+    np.testing.assert_allclose(np.diff(m.crank_angles), 2 * np.pi / 90)
+    np.testing.assert_allclose(m.coupler[0], joints[4])
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.array([[0, 0], [0, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float), "coincide"),
+    (np.array([[0, 0], [0.3, 0], [0, 0], [0.8, 0.9], [0.5, 1.2]], float), "coincide"),
+    (np.array([[0, 0], [0.3, 0], [1, 0], [0.8, np.nan], [0.5, 1.2]], float), "not finite"),
+    (np.zeros((4, 2)), "5 joints"),
+])
+def test_degenerate_input_errors(bad, match):
+    with pytest.raises(MechanismError, match=match):
+        simulate("RRRR", bad)
+
+
+def test_unknown_type():
+    with pytest.raises(MechanismError, match="unknown mechanism type"):
+        simulate("RRRX", np.zeros((5, 2)))
+    with pytest.raises(MechanismError, match="unknown mechanism type"):
+        simulate_batch("RRRX", np.zeros((1, 5, 2)))
+
+
+def test_locked_mechanism_is_an_empty_motion():
+    # crank pin at the dead centre of a fully stretched dyad: it cannot turn either way
+    joints = np.array([[0, 0], [1, 0], [3, 0], [2, 0], [1.5, 0.5]], float)
+    m = simulate("RRRR", joints)
+    assert m.n_valid == 1 and not m.moves and not m.closed
+    assert np.all(np.isfinite(m.poses))
+
+
+def test_batch_marks_invalid_rows_without_raising():
+    good = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
+    bad = good.copy()
+    bad[1] = bad[0]
+    res = simulate_batch("RRRR", np.stack([good, bad, good]))
+    assert list(res.n_valid) == [360, 0, 360]
+    assert np.all(np.isnan(res.poses[1]))
