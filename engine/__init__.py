@@ -15,7 +15,18 @@ from engine.curves import (
     resample_arclength,
     target_points,
 )
+from engine.dtw import dtw, dtw_align, dtw_batch
 from engine.mechanism import Mechanism, MechanismError, format_dsl, parse_dsl
+from engine.metrics import (
+    Smoothness,
+    smoothness,
+    smoothness_batch,
+    smoothness_loss,
+    sparc,
+    speed_metric,
+    speed_profile,
+    transmission_angle,
+)
 from engine.selection import PRESETS, Weights, pareto_front, scores, select, weights_for
 from engine.simulation import BatchMotion, Motion, simulate, simulate_batch
 from engine.topologies import TYPES, get_topology
@@ -25,5 +36,7 @@ __all__ = [
     "Motion", "BatchMotion", "simulate", "simulate_batch",
     "CurveError", "load_curve", "resample_arclength", "is_closed", "fit_bspline", "eval_bspline",
     "target_points", "Normalization", "normalization", "Affine",
+    "dtw", "dtw_batch", "dtw_align", "Smoothness", "smoothness", "smoothness_batch",
+    "smoothness_loss", "speed_profile", "speed_metric", "sparc", "transmission_angle",
     "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
 ]

@@ -172,15 +172,14 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 pos[t, 0, l] = pos[a, 0, l] + lx * ux - ly * uy
                 pos[t, 1, l] = pos[a, 1, l] + lx * uy + ly * ux
         elif op == OP_DYAD:
-            for l in range(L):
+            for l in range(L):  # positions (kept free of the lock test so it vectorizes)
                 ra, rb = params[i, 0, l], params[i, 1, l]
                 dx, dy = pos[b, 0, l] - pos[a, 0, l], pos[b, 1, l] - pos[a, 1, l]
                 d2 = dx * dx + dy * dy
                 d = np.sqrt(d2)
                 along = (ra * ra - rb * rb + d2) / (2.0 * d)
                 h2 = ra * ra - along * along
-                ok[l] = ok[l] & (h2 >= 0.0) & (d > 0.0)
-                h = np.sqrt(max(h2, 0.0))
+                h = np.sqrt(h2 if h2 > 0.0 else 0.0)
                 ux, uy = dx / d, dy / d
                 mx, my = pos[a, 0, l] + along * ux, pos[a, 1, l] + along * uy
                 x1, y1 = mx - h * uy, my + h * ux
@@ -189,33 +188,43 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
                 pos[t, 0, l] = x1 if first else x2
                 pos[t, 1, l] = y1 if first else y2
+            for l in range(L):  # the circles meet: 4 d^2 ra^2 >= (ra^2 - rb^2 + d^2)^2
+                ra, rb = params[i, 0, l], params[i, 1, l]
+                dx, dy = pos[b, 0, l] - pos[a, 0, l], pos[b, 1, l] - pos[a, 1, l]
+                d2 = dx * dx + dy * dy
+                q = ra * ra - rb * rb + d2
+                ok[l] = ok[l] & (4.0 * d2 * ra * ra >= q * q) & (d2 > 0.0)
         elif op == OP_SLIDE:
             for l in range(L):
                 # slider pin: on the line through joint a along u, at distance r from joint 1
-                rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
+                rad, ux, uy = params[i, 0, l], params[i, 1, l], params[i, 2, l]
                 wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
                 proj = wx * ux + wy * uy
                 perp = ux * wy - uy * wx
                 h2 = rad * rad - perp * perp
-                h = np.sqrt(max(h2, 0.0))
+                h = np.sqrt(h2 if h2 > 0.0 else 0.0)
                 gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
                 f1, f2 = proj - h, proj + h
                 x1, y1 = pos[a, 0, l] + f1 * ux, pos[a, 1, l] + f1 * uy
                 x2, y2 = pos[a, 0, l] + f2 * ux, pos[a, 1, l] + f2 * uy
                 first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
-                frac = (f1 if first else f2) / el
                 pos[t, 0, l] = x1 if first else x2
                 pos[t, 1, l] = y1 if first else y2
-                ok[l] = ok[l] & (h2 >= 0.0) & (frac >= _RRRP_MIN) & (frac <= _RRRP_MAX)
+            for l in range(L):  # the circle meets the line, and the slider stays in its slot
+                rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
+                wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
+                perp = ux * wy - uy * wx
+                frac = ((pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy) / el
+                ok[l] = ok[l] & (rad * rad >= perp * perp) & (frac >= _RRRP_MIN) & (frac <= _RRRP_MAX)
         elif op == OP_SLOT:
             for l in range(L):
-                h, s0, el = params[i, 0, l], params[i, 1, l], params[i, 2, l]
+                h, el = params[i, 0, l], params[i, 2, l]
                 qx, qy = params[i, 3, l], params[i, 4, l]
                 dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
                 d = np.sqrt(dx * dx + dy * dy)
                 # slot direction u with cross(u, d) = h: d/|d| turned by -beta, sin(beta) = h/d
                 sb = h / d
-                cb = np.sqrt(max(0.0, 1.0 - sb * sb))
+                cb = np.sqrt(1.0 - sb * sb if sb * sb < 1.0 else 0.0)
                 ex, ey = dx / d, dy / d
                 gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
                 u1x, u1y = ex * cb + ey * sb, ey * cb - ex * sb
@@ -224,11 +233,16 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 e2 = (pos[a, 0, l] + el * u2x - gx) ** 2 + (pos[a, 1, l] + el * u2y - gy) ** 2
                 ux = u1x if e1 <= e2 else u2x
                 uy = u1y if e1 <= e2 else u2y
-                slide = dx * ux + dy * uy
-                ok[l] = ok[l] & (d > 0.0) & (abs(h) <= d) & (abs(slide - s0) <= _RRPR_TRAVEL * el)
                 pos[t, 0, l], pos[t, 1, l] = pos[a, 0, l] + el * ux, pos[a, 1, l] + el * uy
                 pos[b, 0, l] = pos[1, 0, l] + qx * ux - qy * uy
                 pos[b, 1, l] = pos[1, 1, l] + qx * uy + qy * ux
+            for l in range(L):  # the slot reaches ground joint a, within the block's travel
+                h, s0, el = params[i, 0, l], params[i, 1, l], params[i, 2, l]
+                dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
+                ux, uy = (pos[t, 0, l] - pos[a, 0, l]) / el, (pos[t, 1, l] - pos[a, 1, l]) / el
+                slide = dx * ux + dy * uy
+                d2 = dx * dx + dy * dy
+                ok[l] = ok[l] & (d2 > 0.0) & (h * h <= d2) & (abs(slide - s0) <= _RRPR_TRAVEL * el)
         elif op == OP_BLOCK:
             n_int = pos.shape[0]
             lp = np.empty((n_int, 2))
@@ -254,11 +268,12 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale, init,
-              cos_t, sin_t, direction, n_max, alive, out, n_out):
+              cos_t, sin_t, direction, n_max, alive, out, row0, col0, n_out):
     """One run of L lanes from the initial pose init (n_internal, 2, L) in `direction`.
 
     n_max: (L,) most poses past the initial one each lane may take; alive: (L,) lanes that
-    run. Pose k (k >= 1) of lane l goes to out[l, k - 1]. Returns (L,) poses reached.
+    run. Pose k (k >= 1) of lane l goes to out[row0 + l, col0 + k - 1]. Returns (L,) poses
+    reached.
     """
     L = alive.shape[0]
     pos = init.copy()
@@ -286,12 +301,11 @@ def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign,
                 if ok[l]:
                     reached[l] = k
                     for j in range(n_out):
-                        out[l, k - 1, j, 0] = pos[j, 0, l]
-                        out[l, k - 1, j, 1] = pos[j, 1, l]
+                        out[row0 + l, col0 + k - 1, j, 0] = pos[j, 0, l]
+                        out[row0 + l, col0 + k - 1, j, 1] = pos[j, 1, l]
                 else:
                     run[l] = False
-        p2[:, :, :] = p1
-        p1[:, :, :] = pos
+        p2, p1, pos = p1, pos, p2  # rotate the buffers (ground joints are the same in all)
     return reached
 
 
@@ -326,17 +340,16 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
             tri_sign[q, l] = np.sign(
                 (inits[i, i1, 0] - inits[i, i0, 0]) * (inits[i, i2, 1] - inits[i, i0, 1])
                 - (inits[i, i1, 1] - inits[i, i0, 1]) * (inits[i, i2, 0] - inits[i, i0, 0]))
-    fwd = np.empty((L, steps - 1, n_out, 2))
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, 1.0, n_max, alive, fwd, n_out)
+                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, 1, n_out)
     back_alive = np.zeros(L, np.bool_)
     for l in range(L):
         back_alive[l] = alive[l] and nf[l] < steps - 1
         n_max[l] = steps - 1 - nf[l]
     bwd = np.empty((L, steps - 1, n_out, 2))
     nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, n_out)
+                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, n_out)
     for l in range(L):
         i = start + l
         if not alive[l]:
@@ -345,16 +358,17 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
         n_valid[i] = b + 1 + nf[l]
         n_back[i] = b
         closed[i] = nf[l] == steps - 1
-        for r in range(b):  # backward poses, reversed, then the initial pose, then forward
+        for j in range(n_out):
+            poses[i, 0, j, 0], poses[i, 0, j, 1] = inits[i, j, 0], inits[i, j, 1]
+        if b == 0:
+            continue
+        for r in range(nf[l], -1, -1):  # the initial pose and the forward run move up by b
+            for j in range(n_out):
+                poses[i, b + r, j, 0], poses[i, b + r, j, 1] = poses[i, r, j, 0], poses[i, r, j, 1]
+        for r in range(b):  # then the backward run, reversed, in front
             for j in range(n_out):
                 poses[i, r, j, 0] = bwd[l, b - 1 - r, j, 0]
                 poses[i, r, j, 1] = bwd[l, b - 1 - r, j, 1]
-        for j in range(n_out):
-            poses[i, b, j, 0], poses[i, b, j, 1] = inits[i, j, 0], inits[i, j, 1]
-        for r in range(nf[l]):
-            for j in range(n_out):
-                poses[i, b + 1 + r, j, 0] = fwd[l, r, j, 0]
-                poses[i, b + 1 + r, j, 1] = fwd[l, r, j, 1]
 
 
 LANES = 16

@@ -1,0 +1,258 @@
+"""engine.dtw: equality with tslearn, batch forms, and the exact invariant (cyclic) DTW."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from engine.dtw import (
+    DTWAlignment,
+    _is_closed,
+    dtw,
+    dtw_align,
+    dtw_batch,
+    dtw_invariant_bruteforce,
+    dtw_shift_values,
+)
+
+tslearn_metrics = pytest.importorskip("tslearn.metrics")
+
+FAST = settings(max_examples=25, deadline=None)
+
+
+def _normalized(target, curve):
+    mean = target.mean(axis=0)
+    rms = np.sqrt(target.var(axis=0).sum())
+    return (curve - mean) / rms
+
+
+def _closed_curve(rng, m, harmonics=4, noise=0.0, endpoint=False):
+    th = np.linspace(0.0, 2 * np.pi, m, endpoint=endpoint)
+    c = np.zeros((m, 2))
+    for h in range(1, harmonics + 1):
+        a = rng.normal(size=4) / h**1.5
+        c[:, 0] += a[0] * np.cos(h * th) + a[1] * np.sin(h * th)
+        c[:, 1] += a[2] * np.cos(h * th) + a[3] * np.sin(h * th)
+    return c + noise * rng.normal(size=c.shape)
+
+
+def _shift_values_bruteforce(target, cand):
+    return np.array([dtw(target, np.roll(cand, -k, axis=0)) for k in range(len(cand))])
+
+
+# ---------------------------------------------------------------- plain DTW vs tslearn
+
+
+@pytest.mark.parametrize("n, m", [(200, 360), (50, 73), (73, 50), (200, 200), (2, 9), (9, 1), (31, 2)])
+def test_matches_tslearn_on_random_curves(n, m):
+    rng = np.random.default_rng(n * 1000 + m)
+    for trial in range(3):
+        t = rng.normal(size=(n, 2)) * rng.uniform(0.1, 10)
+        c = rng.normal(size=(m, 2)) * rng.uniform(0.1, 10) + rng.normal(size=2)
+        ref = tslearn_metrics.dtw(_normalized(t, t), _normalized(t, c))
+        assert dtw(t, c) == pytest.approx(ref, abs=1e-9, rel=0)
+
+
+def test_matches_tslearn_on_smooth_curves():
+    rng = np.random.default_rng(7)
+    t = _closed_curve(rng, 200)
+    c = _closed_curve(rng, 360, noise=0.01)
+    ref = tslearn_metrics.dtw(_normalized(t, t), _normalized(t, c))
+    assert abs(dtw(t, c) - ref) <= 1e-9
+
+
+def test_normalization_uses_target_mean_and_rms():
+    rng = np.random.default_rng(3)
+    t = rng.normal(size=(40, 2))
+    c = rng.normal(size=(55, 2))
+    base = dtw(t, c)
+    # a similarity applied to both curves leaves the normalized DTW unchanged
+    ang = 0.7
+    rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    t2 = 3.5 * t @ rot.T + [10.0, -4.0]
+    c2 = 3.5 * c @ rot.T + [10.0, -4.0]
+    assert dtw(t2, c2) == pytest.approx(base, rel=1e-12)
+    # ... while the distance is in target-RMS units
+    raw = tslearn_metrics.dtw(t, c)
+    assert dtw(t, c) == pytest.approx(raw / np.sqrt(t.var(axis=0).sum()), rel=1e-12)
+
+
+def test_single_point_curves_and_validation():
+    t = np.array([[0.0, 0.0], [1.0, 0.0]])
+    assert dtw(t, [[0.5, 0.0]]) == pytest.approx(np.sqrt(2 * 0.5**2) / 0.5)
+    with pytest.raises(ValueError, match="zero spread"):
+        dtw([[1.0, 1.0], [1.0, 1.0]], t)
+    with pytest.raises(ValueError, match="shape"):
+        dtw(np.zeros((5, 3)), t)
+    with pytest.raises(ValueError, match="non-finite"):
+        dtw(t, [[np.nan, 0.0]])
+    with pytest.raises(ValueError, match="shape"):
+        dtw(t, np.zeros((0, 2)))
+
+
+@FAST
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 40), m=st.integers(1, 40))
+def test_zero_on_identical_and_non_negative(seed, n, m):
+    rng = np.random.default_rng(seed)
+    t = rng.normal(size=(n, 2))
+    c = rng.normal(size=(m, 2))
+    assert dtw(t, t) == 0.0
+    assert dtw(t, t, invariant=True, closed=True) == 0.0
+    assert dtw(t, c) >= 0.0
+    assert dtw(t, c, invariant=True) >= 0.0
+
+
+# ---------------------------------------------------------------- batch forms
+
+
+def test_batch_equals_pairwise_array_and_list():
+    rng = np.random.default_rng(11)
+    t = _closed_curve(rng, 60)
+    arr = np.stack([_closed_curve(rng, 50, noise=0.05) for _ in range(7)])
+    out = dtw_batch(t, arr)
+    assert out.shape == (7,) and out.dtype == np.float64
+    np.testing.assert_array_equal(out, [dtw(t, c) for c in arr])
+    ragged = [_closed_curve(rng, m, noise=0.02) for m in (5, 80, 33, 1, 61)]
+    np.testing.assert_array_equal(dtw_batch(t, ragged), [dtw(t, c) for c in ragged])
+    assert dtw_batch(t, []).shape == (0,)
+
+
+def test_batch_invariant_closed_flags():
+    rng = np.random.default_rng(12)
+    t = _closed_curve(rng, 40)
+    cands = [_closed_curve(rng, m, noise=0.02) for m in (30, 45, 20)]
+    cands.append(cands[0][:15])  # an open arc
+    auto = dtw_batch(t, cands, invariant=True)
+    np.testing.assert_array_equal(auto, [dtw(t, c, invariant=True) for c in cands])
+    flags = np.array([True, False, True, True])
+    np.testing.assert_array_equal(
+        dtw_batch(t, cands, invariant=True, closed=flags),
+        [dtw(t, c, invariant=True, closed=f) for c, f in zip(cands, flags)],
+    )
+    np.testing.assert_array_equal(
+        dtw_batch(t, cands, invariant=True, closed=False),
+        [dtw(t, c, invariant=True, closed=False) for c in cands],
+    )
+    arr = np.stack([_closed_curve(rng, 36, noise=0.05) for _ in range(5)])
+    np.testing.assert_array_equal(
+        dtw_batch(t, arr, invariant=True), [dtw(t, c, invariant=True) for c in arr]
+    )
+    with pytest.raises(ValueError, match="entries"):
+        dtw_batch(t, cands, invariant=True, closed=[True, False])
+
+
+# ---------------------------------------------------------------- closedness
+
+
+def test_closedness_detection():
+    rng = np.random.default_rng(5)
+    loop = _closed_curve(rng, 100)
+    assert _is_closed(loop)  # no repeated start point
+    assert _is_closed(_closed_curve(rng, 100, endpoint=True))  # repeated start point
+    th = np.linspace(0, np.pi, 50)
+    assert not _is_closed(np.c_[np.cos(th), np.sin(th)])  # half circle
+    assert not _is_closed(loop[:2])
+
+
+# ---------------------------------------------------------------- invariant DTW: exactness
+
+
+def _exactness_cases():
+    rng = np.random.default_rng(2024)
+    cases = []
+    for m in (1, 2, 3, 5, 16, 17, 18, 19, 34, 35, 36, 52, 69, 100, 137):
+        for kind in range(3):
+            n = int(rng.integers(2, 60))
+            t = _closed_curve(rng, n) if kind != 1 else rng.normal(size=(n, 2))
+            noise = (0.0, 0.05, 0.5)[kind]
+            c = _closed_curve(rng, m, noise=noise)
+            if kind == 2:  # quantized coordinates: many exactly tied costs and paths
+                c = np.round(c * 2) / 2
+                t = np.round(t * 2) / 2 + 0.25 * (rng.random((n, 2)) < 0.5)
+            cases.append((t, c))
+    return cases
+
+
+def test_invariant_equals_bruteforce_many_curves():
+    for t, c in _exactness_cases():
+        if t.var(axis=0).sum() == 0:
+            continue
+        fast = dtw(t, c, invariant=True, closed=True)
+        slow = dtw_invariant_bruteforce(t, c, closed=True)
+        assert abs(fast - slow) <= 1e-12, (len(t), len(c), fast, slow)
+
+
+def test_every_shift_value_equals_bruteforce():
+    rng = np.random.default_rng(99)
+    for n, m, noise in [(30, 41, 0.0), (25, 77, 0.1), (12, 36, 1.0), (40, 18, 0.02)]:
+        t = _closed_curve(rng, n)
+        c = _closed_curve(rng, m, noise=noise)
+        for rev in (False, True):
+            cc = c[::-1] if rev else c
+            np.testing.assert_allclose(
+                dtw_shift_values(t, c, reversed=rev),
+                _shift_values_bruteforce(t, cc), rtol=0, atol=1e-12,
+            )
+
+
+def test_invariant_equals_bruteforce_paper_size():
+    rng = np.random.default_rng(4)
+    t = _closed_curve(rng, 200)
+    for c in (
+        _closed_curve(rng, 360, noise=0.01),
+        1.05 * np.roll(_closed_curve(np.random.default_rng(4), 360), 123, axis=0)[::-1],
+    ):
+        assert abs(dtw(t, c, invariant=True) - dtw_invariant_bruteforce(t, c)) <= 1e-12
+
+
+def test_open_candidate_is_min_over_directions():
+    rng = np.random.default_rng(8)
+    t = rng.normal(size=(30, 2))
+    c = rng.normal(size=(25, 2))
+    expect = min(dtw(t, c), dtw(t, c[::-1]))
+    assert dtw(t, c, invariant=True, closed=False) == expect
+    assert dtw_invariant_bruteforce(t, c, closed=False) == expect
+
+
+def test_align_reproduces_value():
+    rng = np.random.default_rng(21)
+    t = _closed_curve(rng, 80)
+    c = np.roll(_closed_curve(np.random.default_rng(21), 120)[::-1], 37, axis=0)
+    res = dtw_align(t, c)
+    assert isinstance(res, DTWAlignment) and res.closed and res.reversed
+    value, shift, rev = res
+    cc = c[::-1] if rev else c
+    assert dtw(t, np.roll(cc, -shift, axis=0)) == pytest.approx(value, abs=1e-12)
+    assert value == pytest.approx(dtw(t, c, invariant=True), abs=0)
+    open_res = dtw_align(t, c[:40], closed=False)
+    assert open_res.shift == 0 and not open_res.closed
+
+
+# ---------------------------------------------------------------- invariant DTW: properties
+
+
+@FAST
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 40), m=st.integers(3, 60),
+       noise=st.sampled_from([0.0, 0.03, 0.3]))
+def test_invariant_at_most_plain(seed, n, m, noise):
+    rng = np.random.default_rng(seed)
+    t = _closed_curve(rng, n)
+    c = _closed_curve(rng, m, noise=noise)
+    assert dtw(t, c, invariant=True) <= dtw(t, c)
+    assert dtw(t, c, invariant=True, closed=True) <= dtw(t, c, invariant=True, closed=False)
+
+
+@FAST
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 40), m=st.integers(3, 60),
+       shift=st.integers(0, 10**6), rev=st.booleans(), noise=st.sampled_from([0.0, 0.05]))
+def test_invariant_under_shift_and_reversal(seed, n, m, shift, rev, noise):
+    rng = np.random.default_rng(seed)
+    t = _closed_curve(rng, n)
+    c = _closed_curve(rng, m, noise=noise)
+    moved = np.roll(c[::-1] if rev else c, shift % m, axis=0)
+    base = dtw(t, c, invariant=True, closed=True)
+    assert dtw(t, moved, invariant=True, closed=True) == pytest.approx(base, abs=1e-12)
+    # a closed curve against its own shifted / reversed copy
+    assert dtw(c, moved, invariant=True, closed=True) == 0.0
