@@ -20,7 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine import dtw as D
+import importlib
+
+D = importlib.import_module("engine.dtw")  # the module (engine.dtw is also the function)
 
 N_PTS = 200
 N_PAIRS = 64

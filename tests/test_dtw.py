@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from engine.curves import is_closed
 from engine.dtw import (
     DTWAlignment,
-    _is_closed,
     dtw,
     dtw_align,
     dtw_batch,
@@ -146,14 +146,43 @@ def test_batch_invariant_closed_flags():
 # ---------------------------------------------------------------- closedness
 
 
-def test_closedness_detection():
+def _closedness_cases():
     rng = np.random.default_rng(5)
     loop = _closed_curve(rng, 100)
-    assert _is_closed(loop)  # no repeated start point
-    assert _is_closed(_closed_curve(rng, 100, endpoint=True))  # repeated start point
     th = np.linspace(0, np.pi, 50)
-    assert not _is_closed(np.c_[np.cos(th), np.sin(th)])  # half circle
-    assert not _is_closed(loop[:2])
+    ring = 2 * np.pi * np.arange(98) / 100  # a circle missing 2 of 100 samples: gap ~ 3 spacings
+    return {
+        "loop": loop,  # no repeated start point
+        "loop_repeated_start": _closed_curve(rng, 100, endpoint=True),
+        "half_circle": np.c_[np.cos(th), np.sin(th)],
+        "two_points": loop[:2],
+        "open_arc": loop[:60],
+        "gap_3_spacings": np.c_[np.cos(ring), np.sin(ring)],  # the former 3x-median rule: closed
+    }
+
+
+def test_closedness_detection_is_curves_is_closed():
+    # closed=None decides closedness with the project's one rule, engine.curves.is_closed
+    cases = _closedness_cases()
+    expect = {"loop": True, "loop_repeated_start": True, "half_circle": False,
+              "two_points": False, "open_arc": False, "gap_3_spacings": False}
+    assert {k: is_closed(c) for k, c in cases.items()} == expect
+    rng = np.random.default_rng(6)
+    t = _closed_curve(rng, 50)
+    for name, c in cases.items():
+        res = dtw_align(t, c)
+        assert res.closed == is_closed(c), name
+        assert tuple(res) == tuple(dtw_align(t, c, closed=is_closed(c))), name
+        assert dtw(t, c, invariant=True) == dtw(t, c, invariant=True, closed=is_closed(c)), name
+        assert dtw_invariant_bruteforce(t, c) == dtw_invariant_bruteforce(
+            t, c, closed=is_closed(c)), name
+    cands = list(cases.values())
+    np.testing.assert_array_equal(
+        dtw_batch(t, cands, invariant=True),
+        dtw_batch(t, cands, invariant=True, closed=[is_closed(c) for c in cands]),
+    )
+    # a single point has no closedness of its own (is_closed needs 2 points): treated as open
+    assert not dtw_align(t, [[0.1, 0.2]]).closed
 
 
 # ---------------------------------------------------------------- invariant DTW: exactness
