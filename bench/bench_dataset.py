@@ -20,11 +20,11 @@ import time
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
 
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
+import numba
+import numpy as np
 
-from engine.model import dataset  # noqa: E402
-from engine.topologies import TYPES  # noqa: E402
+from engine.model import dataset
+from engine.topologies import TYPES
 
 
 def _run(threads: int, chunk: int, repeat: int, seed: int):

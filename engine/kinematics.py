@@ -80,17 +80,18 @@ def op_params(ops, block_pairs, init):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _solve_block(pos, guess, block_joints, block_pairs, blen, scale):
-    """Newton on the block's link lengths from `guess`; writes `pos`. Returns success."""
+def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r):
+    """Newton on the block's link lengths from `guess`; writes `pos`. Returns success.
+
+    slot (n_internal,) int64, J (2m, 2m), r (2m,): work arrays, overwritten.
+    """
     m = block_joints.shape[0]
     nv = 2 * m
-    slot = np.full(pos.shape[0], -1, np.int64)
+    slot[:] = -1
     for i in range(m):
         slot[block_joints[i]] = i
         pos[block_joints[i], 0] = guess[block_joints[i], 0]
         pos[block_joints[i], 1] = guess[block_joints[i], 1]
-    J = np.zeros((nv, nv))
-    r = np.zeros(nv)
     tol = 1e-13 * scale * scale
     for it in range(_NEWTON_ITERS):
         J[:, :] = 0.0
@@ -247,6 +248,10 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
             n_int = pos.shape[0]
             lp = np.empty((n_int, 2))
             lg = np.empty((n_int, 2))
+            nv = 2 * block_joints.shape[0]
+            slot = np.empty(n_int, np.int64)
+            J = np.empty((nv, nv))
+            r = np.empty(nv)
             for l in range(L):
                 if not ok[l]:
                     continue
@@ -254,7 +259,8 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                     for k in range(2):
                         lp[j, k] = pos[j, k, l]
                         lg[j, k] = _guess(p1, p2, g, j, k, l)
-                ok[l] = _solve_block(lp, lg, block_joints, block_pairs, blen[:, l], scale[l])
+                ok[l] = _solve_block(lp, lg, block_joints, block_pairs, blen[:, l], scale[l],
+                                     slot, J, r)
                 for j in range(block_joints.shape[0]):
                     jj = block_joints[j]
                     pos[jj, 0, l], pos[jj, 1, l] = lp[jj, 0], lp[jj, 1]

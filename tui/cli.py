@@ -31,7 +31,39 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("mechs", help="JSON list of {type, joints} or DSL strings, or CSV")
     sim.add_argument("--steps", type=int, default=360, help="poses per crank turn (default 360)")
     sim.add_argument("--out", help="write coupler paths to this CSV (default: standard output)")
+    tr = sub.add_parser("train", help="train (or resume training) the generative model")
+    tr.add_argument("out_dir", help="folder for ckpt.pt (resumable) and model.pt (shippable)")
+    tr.add_argument("--steps", type=int, default=14000, help="optimizer steps (schedule length)")
+    tr.add_argument("--batch-size", type=int, default=256)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--val-every", type=int, default=1000)
+    tr.add_argument("--ckpt-every", type=int, default=250)
+    tr.add_argument("--no-resume", action="store_true", help="start over even if ckpt.pt exists")
     return parser
+
+
+def _train(args) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from engine.model.train import train
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeRemainingColumn(), TextColumn("{task.fields[info]}")) as bar:
+        task = bar.add_task("training", total=args.steps, info="")
+
+        def show(info: dict) -> None:
+            text = f"loss {info['loss']:.3f} {info['samples_per_s']:.0f}/s" if "loss" in info else ""
+            if "val" in info:
+                text += " | val " + " ".join(f"{k} {v:.3f}" for k, v in info["val"].items())
+                bar.console.print(f"step {info['step']}: {text}")
+            bar.update(task, completed=info["step"], info=text)
+
+        rec = train(args.out_dir, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                    seed=args.seed, resume=not args.no_resume, val_every=args.val_every,
+                    ckpt_every=args.ckpt_every, progress=show)
+    print(f"done: {rec.get('step')} steps; weights in {args.out_dir}/model.pt")
+    return ExitCode.OK
 
 
 def _simulate(args) -> int:
@@ -87,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "simulate":
         return int(_simulate(args))
+    if args.command == "train":
+        return int(_train(args))
     parser.print_help()
     return ExitCode.OK
 

@@ -1,0 +1,533 @@
+"""Training data for the sequence model: random mechanisms of all 24 types, simulated, screened,
+canonicalized, fitted and tokenized, streamed in chunks.
+
+Distribution (one candidate):
+- Type: drawn by TYPE_WEIGHTS (per chunk, a multinomial quota of valid samples per type):
+  2% for each of the six Newton-solved types, 4.9% for each of the others (see there).
+- Joints, in one frame (scale and orientation are irrelevant, curves are canonicalized):
+  ground pivot 0 at the origin; the joints turning with the crank (the crank pin 1 and, for
+  the A2 / Stephenson-I types, the third joint of the ternary crank link) at a uniform angle
+  and a radius uniform in the type's SAMPLER crank range; every other joint uniform in
+  [-1, 1]^2, except a tracer coupler point (on one link only), uniform in the type's larger
+  box (bigger curves, fewer token-range rejections). SAMPLER was tuned per type for the
+  cost per kept sample.
+- Pose: the sampled joints are the initial pose; the simulator runs 360 crank steps of 1
+  degree (engine.simulation.simulate_batch, check=False) from it both ways until it locks.
+  The coupler curve is the coupler joint's path ordered by crank angle: a full revolution
+  from the initial pose (closed), or limit to limit with the initial pose inside at index
+  `start` (open).
+
+Rejections, in order (`Stats.rejected`, counted per candidate):
+- ``coincident``: two joints closer than 1e-3 x size (size: the largest joint distance from
+  joint 0); ``link_ratio``: longest / shortest link length (joint pairs on one link, ground
+  pivots included) over 25. Both before simulating.
+- ``coarse_motion`` / ``coarse_range``: a pre-screen simulated at 36 steps (10 degrees, about
+  a tenth of the cost) drops candidates that move less than 50 degrees, or whose canonical
+  joints exceed 3.95 (closed) / 4.2 (open) in the frame of the coarse curve. The margins
+  keep nearly every candidate the full rules accept: it drops ~1-2% of the acceptable open
+  dyad-type ones and up to ~6% of the acceptable Newton-type ones (those whose coarse and
+  fine motions differ: a branch jump or a failed solve at 10 degree steps), a small bias
+  of the distribution against motions the coarse simulation gets wrong; the survivors are sorted by their coarse motion so that the simulator's 16-lane
+  blocks, which run as long as their longest lane, hold similar motions (10-40% less
+  simulator time).
+- ``motion``: fewer than 60 valid poses; ``nonfinite``: a NaN or infinite curve point;
+  ``small``: curve rms radius under 2% of size; ``range``: a canonical joint coordinate (or
+  the canonical crank vector) outside [-3.9, 3.9], the token range with a margin;
+  ``ambiguous``: `engine.curves.is_closed` of the curve disagrees with the simulator's full
+  revolution flag (an open motion whose ends nearly meet, or a branch jump), so a curve's
+  closedness at inference agrees with its training label.
+- ``balance``: valid samples dropped so that, per type, the closed fraction of a chunk lies
+  in [CLOSED_MIN, 1 - CLOSED_MIN] (rejection balancing; sampling keeps going until both
+  kinds fill their share).
+
+Seeds: chunk i of `stream(seed)` draws from SeedSequence(seed, spawn_key=(0, i)); the
+validation set (`engine.model.make_valset`) from spawn keys (1, i), a disjoint space for every
+seed. Results do not depend on the number of numba threads.
+
+Throughput (bench/bench_dataset.py): the simulator takes about three quarters of the time,
+half of it on the six Newton-solved types (~500 us per full motion, against 25-40 us for a
+dyad type). Under numba's OpenMP layer, its threads busy-wait between the simulator calls
+and slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cache
+
+import numpy as np
+from numba import njit, prange
+
+from engine.curves import K_CTRL
+from engine.model.frame import FIT_M, fit_into, fit_operators, resample_into
+from engine.model.tokens import MAX_JOINTS, N_TYPES, encode_batch
+from engine.simulation import simulate_batch
+from engine.topologies import TYPES, get_plan, get_topology
+
+STEPS = 360
+COARSE_STEPS = 36
+MIN_VALID = 60  # poses
+MIN_COARSE_VALID = 6  # poses at 10 degrees: 50 degrees of motion
+MIN_RMS = 0.02  # curve rms radius / size
+MIN_COARSE_RMS = 0.015
+MIN_SEP = 1e-3  # joint separation / size
+MAX_LINK_RATIO = 25.0
+LIMIT = 3.9  # canonical coordinate bound (tokens cover [-4, 4])
+COARSE_LIMIT = (3.95, 4.2)  # the pre-screen's bound for a (closed, open) coarse motion
+CLOSED_MIN = 0.3  # closed fraction window per type and chunk: [0.3, 0.7]
+MAX_BATCH = 1024  # candidates per simulator call (bounds memory: 1024 x 46 KB of poses)
+
+PRIOR_WEIGHT = 200  # candidates' worth of trust in ACCEPTANCE
+TRAIN_KEY, VALSET_KEY = 0, 1  # first spawn_key element of the training / validation seeds
+
+REASONS = ("coincident", "link_ratio", "coarse_motion", "coarse_range", "motion", "nonfinite",
+           "small", "range", "ambiguous", "balance")
+# codes of the post-simulation kernel
+_OK, _MOTION, _NONFINITE, _SMALL, _RANGE, _AMBIGUOUS = range(6)
+_KERNEL_REASONS = (None, "motion", "nonfinite", "small", "range", "ambiguous")
+_COARSE_REASONS = (None, "coarse_motion", "coarse_motion", "coarse_motion", "coarse_range", None)
+
+# Per type: crank radius range (lo, hi) and the half-width of the box of a tracer coupler
+# point (a coupler joint on one link only); every other joint is uniform in [-1, 1]^2. Each
+# is the cheapest per kept sample of a grid (crank ranges (0.1, 0.3) ... (0.3, 0.8), boxes 1,
+# 1.5, 2); the comment gives that run's acceptance and closed fraction before balancing.
+SAMPLER: dict[str, tuple[float, float, float]] = {
+    "RRRR": (0.15, 0.45, 2.0),  # acceptance 0.67, closed 0.41
+    "RRPR": (0.2, 0.5, 1.5),  # 0.52, 0.29
+    "RRRP": (0.1, 0.3, 1.0),  # 0.28, 0.31
+    "Steph1T1": (0.1, 0.3, 1.5),  # 0.37, 0.31
+    "Steph1T2": (0.2, 0.5, 1.5),  # 0.52, 0.19
+    "Steph1T3": (0.2, 0.5, 1.5),  # 0.48, 0.22
+    "Steph2T1A1": (0.3, 0.8, 1.0),  # 0.59, 0.34
+    "Steph2T1A2": (0.1, 0.3, 2.0),  # 0.46, 0.26
+    "Steph2T2A1": (0.25, 0.6, 1.0),  # 0.55, 0.35
+    "Steph2T2A2": (0.15, 0.45, 1.0),  # 0.44, 0.18
+    "Steph3T1A1": (0.1, 0.3, 1.0),  # 0.18, 0.33
+    "Steph3T1A2": (0.15, 0.45, 1.0),  # 0.28, 0.26
+    "Steph3T2A1": (0.15, 0.45, 1.5),  # 0.36, 0.26
+    "Steph3T2A2": (0.15, 0.45, 2.0),  # 0.48, 0.29
+    "Watt1T1A1": (0.15, 0.45, 1.5),  # 0.47, 0.33
+    "Watt1T1A2": (0.1, 0.3, 2.0),  # 0.44, 0.27
+    "Watt1T2A1": (0.15, 0.45, 2.0),  # 0.43, 0.34
+    "Watt1T2A2": (0.1, 0.3, 1.5),  # 0.43, 0.27
+    "Watt1T3A1": (0.2, 0.5, 1.0),  # 0.49, 0.35
+    "Watt1T3A2": (0.1, 0.3, 1.0),  # 0.35, 0.28
+    "Watt2T1A1": (0.15, 0.45, 1.5),  # 0.43, 0.32
+    "Watt2T1A2": (0.2, 0.5, 1.5),  # 0.48, 0.18
+    "Watt2T2A1": (0.15, 0.45, 2.0),  # 0.25, 0.31
+    "Watt2T2A2": (0.1, 0.3, 1.5),  # 0.26, 0.30
+}
+
+# Valid (closed, open) samples per candidate of each type, measured with SAMPLER: the prior
+# that sizes the sampling rounds (a wrong value costs time, never correctness).
+ACCEPTANCE: dict[str, tuple[float, float]] = {
+    "RRRR": (0.25, 0.40), "RRPR": (0.14, 0.36), "RRRP": (0.08, 0.20),
+    "Steph1T1": (0.12, 0.26), "Steph1T2": (0.08, 0.41), "Steph1T3": (0.08, 0.38),
+    "Steph2T1A1": (0.14, 0.46), "Steph2T1A2": (0.09, 0.37), "Steph2T2A1": (0.18, 0.38),
+    "Steph2T2A2": (0.08, 0.41), "Steph3T1A1": (0.06, 0.13), "Steph3T1A2": (0.07, 0.19),
+    "Steph3T2A1": (0.09, 0.29), "Steph3T2A2": (0.08, 0.38), "Watt1T1A1": (0.14, 0.31),
+    "Watt1T1A2": (0.12, 0.29), "Watt1T2A1": (0.14, 0.31), "Watt1T2A2": (0.11, 0.35),
+    "Watt1T3A1": (0.13, 0.32), "Watt1T3A2": (0.10, 0.28), "Watt2T1A1": (0.13, 0.29),
+    "Watt2T1A2": (0.09, 0.36), "Watt2T2A1": (0.08, 0.19), "Watt2T2A2": (0.07, 0.16),
+}
+
+# Type weights (of valid samples): the six types the simulator solves by Newton iteration
+# (no dyad order: Steph2*, Steph3T1A2, Steph3T2A2) cost 10-20x a dyad type per sample (see
+# the module docstring), so they get the 2% floor each and the other 18 share the rest
+# equally (4.9% each); uniform weights would spend ~75% of the time on those six.
+NEWTON_TYPES = tuple(t for t in TYPES if len(get_plan(t).block_joints))
+NEWTON_WEIGHT = 0.02
+TYPE_WEIGHTS = np.array([NEWTON_WEIGHT if t in NEWTON_TYPES else
+                         (1.0 - NEWTON_WEIGHT * len(NEWTON_TYPES)) / (N_TYPES - len(NEWTON_TYPES))
+                         for t in TYPES])
+TYPE_WEIGHTS.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """B training samples, canonical units (the frame of each sample's coupler curve).
+
+    ctrl (B, 64, 2) float32: B-spline control points of the canonical curve. closed (B,)
+    bool. tokens (B, 19) int64, PAD-padded (`engine.model.tokens`). type_idx (B,) int64
+    (index in engine.TYPES). joints (B, 8, 2) float32, NaN past the type's joint count.
+    n_valid (B,) int64 curve points; start (B,) int64 index of the initial pose (the joints'
+    pose) in the curve. curve (B, 360, 2) float32 NaN-padded, or None when not asked for.
+    """
+
+    ctrl: np.ndarray
+    closed: np.ndarray
+    tokens: np.ndarray
+    type_idx: np.ndarray
+    joints: np.ndarray
+    n_valid: np.ndarray
+    start: np.ndarray
+    curve: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.closed.shape[0])
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Counts of one or more `sample_chunk` calls: candidates sampled, rejections by reason
+    (REASONS), valid samples (before balancing), samples kept, closed ones kept, kept per type
+    (24,) and candidates per type (24,)."""
+
+    candidates: int = 0
+    rejected: dict = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
+    valid: int = 0
+    kept: int = 0
+    closed: int = 0
+    per_type: np.ndarray = field(default_factory=lambda: np.zeros(N_TYPES, np.int64))
+    candidates_per_type: np.ndarray = field(default_factory=lambda: np.zeros(N_TYPES, np.int64))
+
+    def __add__(self, other: Stats) -> Stats:
+        return Stats(self.candidates + other.candidates,
+                     {k: self.rejected[k] + other.rejected[k] for k in REASONS},
+                     self.valid + other.valid, self.kept + other.kept, self.closed + other.closed,
+                     self.per_type + other.per_type,
+                     self.candidates_per_type + other.candidates_per_type)
+
+    @property
+    def acceptance(self) -> float:
+        """Valid samples per candidate."""
+        return self.valid / max(self.candidates, 1)
+
+    @property
+    def closed_fraction(self) -> float:
+        return self.closed / max(self.kept, 1)
+
+
+# --- per-type constants -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _TypeInfo:
+    n: int
+    coupler: int
+    crank_joints: np.ndarray  # joints turning with the crank, 0 excluded
+    other_joints: np.ndarray
+    tracer: bool  # the coupler joint is on one link only (its placement moves no link)
+    link_pairs: np.ndarray  # (k, 2) joint pairs on one link (ground included)
+    all_pairs: np.ndarray  # (n (n - 1) / 2, 2)
+
+
+@cache
+def _type_info(t: int) -> _TypeInfo:
+    topo = get_topology(TYPES[t])
+    n = topo.n_joints
+    crank = next(link for link in topo.links if 0 in link and 1 in link)
+    crank_joints = np.array([j for j in crank if 0 < j < n], np.int64)
+    other = np.array([j for j in range(1, n) if j not in crank_joints], np.int64)
+    pairs = set()
+    for link in (*topo.links, topo.ground):
+        given = sorted(j for j in link if j < n)
+        pairs |= set(itertools.combinations(given, 2))
+    tracer = sum(topo.coupler in link for link in topo.links) == 1
+    return _TypeInfo(n, topo.coupler, crank_joints, other, tracer, np.array(sorted(pairs), np.int64),
+                     np.array(list(itertools.combinations(range(n), 2)), np.int64))
+
+
+def sample_joints(rng: np.random.Generator, t: int, m: int, params=None) -> np.ndarray:
+    """m candidate mechanisms of type index t: (m, n, 2) float64 (module docstring); params
+    (crank lo, crank hi, tracer box) default to SAMPLER's."""
+    info = _type_info(t)
+    lo, hi, box = SAMPLER[TYPES[t]] if params is None else params
+    joints = np.zeros((m, info.n, 2))
+    joints[:, info.other_joints] = rng.uniform(-1.0, 1.0, (m, len(info.other_joints), 2))
+    if info.tracer and box != 1.0:
+        joints[:, info.coupler] *= box
+    k = len(info.crank_joints)
+    radius = rng.uniform(lo, hi, (m, k))
+    angle = rng.uniform(0.0, 2.0 * np.pi, (m, k))
+    joints[:, info.crank_joints, 0] = radius * np.cos(angle)
+    joints[:, info.crank_joints, 1] = radius * np.sin(angle)
+    return joints
+
+
+def screen(t: int, joints: np.ndarray) -> np.ndarray:
+    """(m,) int codes before simulating: 0 ok, 1 coincident joints, 2 extreme link ratio."""
+    info = _type_info(t)
+    size = np.max(np.hypot(*(joints - joints[:, :1]).transpose(2, 0, 1)), axis=1)
+    a, b = info.all_pairs.T
+    sep = np.hypot(*(joints[:, a] - joints[:, b]).transpose(2, 0, 1))  # (m, pairs)
+    ia = np.searchsorted(  # link pairs' columns in all_pairs
+        a * info.n + b, info.link_pairs[:, 0] * info.n + info.link_pairs[:, 1])
+    links = sep[:, ia]
+    code = np.zeros(len(joints), np.int64)
+    code[links.max(axis=1) > MAX_LINK_RATIO * links.min(axis=1)] = 2
+    code[sep.min(axis=1) < MIN_SEP * size] = 1
+    return code
+
+
+# --- the post-simulation kernel -----------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _is_closed(c, nv):
+    """`engine.curves.is_closed` of c[:nv] (finite, nv >= 2); the median segment is only
+    computed when the first and last segments do not decide."""
+    seg = np.empty(nv - 1)
+    length = 0.0
+    first = -1.0
+    last = -1.0
+    n_moving = 0
+    for i in range(nv - 1):
+        dx, dy = c[i + 1, 0] - c[i, 0], c[i + 1, 1] - c[i, 1]
+        seg[i] = math.sqrt(dx * dx + dy * dy)
+        length += seg[i]
+        if seg[i] > 0:
+            n_moving += 1
+            last = seg[i]
+            if first < 0:
+                first = seg[i]
+    if not length > 0:
+        return False
+    dx, dy = c[nv - 1, 0] - c[0, 0], c[nv - 1, 1] - c[0, 1]
+    gap = math.sqrt(dx * dx + dy * dy)
+    if gap > 0.25 * length:
+        return False
+    if gap <= 0.02 * length or gap <= 2.0 * max(first, last):
+        return True
+    moving = np.empty(n_moving)
+    k = 0
+    for i in range(nv - 1):
+        if seg[i] > 0:
+            moving[k] = seg[i]
+            k += 1
+    return gap <= 2.0 * np.median(moving)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _postprocess(poses, n_valid, closed, joints, coupler, min_valid, min_rms, limit_closed,
+                 limit_open, final, ops_closed, ops_open, reason, out_joints, out_curve, out_ctrl):
+    """Rejection rules and canonicalization of m simulated mechanisms.
+
+    poses (m, T, n, 2), n_valid (m,), closed (m,), joints (m, n, 2). Writes reason (m,) codes
+    (_OK ...), and for final runs that pass: out_joints (m, 8, 2) canonical joints, out_curve
+    (m, T, 2) canonical curve, out_ctrl (m, 64, 2) its B-spline control points (ops_closed,
+    ops_open: `fit_operators`).
+    """
+    m, n = joints.shape[0], joints.shape[1]
+    for i in prange(m):
+        nv = n_valid[i]
+        if nv < min_valid:
+            reason[i] = _MOTION
+            continue
+        fin = True
+        sx = 0.0
+        sy = 0.0
+        for k in range(nv):
+            x, y = poses[i, k, coupler, 0], poses[i, k, coupler, 1]
+            fin = fin and np.isfinite(x) and np.isfinite(y)
+            sx += x
+            sy += y
+        if not fin:
+            reason[i] = _NONFINITE
+            continue
+        # the canonical frame is that of the curve resampled evenly by arc length, so that it
+        # does not depend on how the curve was sampled (a user's curve is sampled arbitrarily)
+        even = np.empty((FIT_M, 2))
+        resample_into(poses[i, :, coupler], nv, closed[i], even)
+        mx, my = even[:, 0].mean(), even[:, 1].mean()
+        vv = 0.0
+        for k in range(FIT_M):
+            dx, dy = even[k, 0] - mx, even[k, 1] - my
+            vv += dx * dx + dy * dy
+        rms = math.sqrt(vv / FIT_M)
+        size = 0.0
+        for j in range(n):
+            size = max(size, math.hypot(joints[i, j, 0] - joints[i, 0, 0],
+                                        joints[i, j, 1] - joints[i, 0, 1]))
+        if not rms >= min_rms * size:
+            reason[i] = _SMALL
+            continue
+        big = 0.0
+        for j in range(n):
+            x, y = (joints[i, j, 0] - mx) / rms, (joints[i, j, 1] - my) / rms
+            big = max(big, abs(x), abs(y))
+            if final:
+                out_joints[i, j, 0], out_joints[i, j, 1] = x, y
+        big = max(big, abs(joints[i, 1, 0] - joints[i, 0, 0]) / rms,
+                  abs(joints[i, 1, 1] - joints[i, 0, 1]) / rms)
+        if not big <= (limit_closed if closed[i] else limit_open):
+            reason[i] = _RANGE
+            continue
+        if not final:
+            reason[i] = _OK
+            continue
+        for k in range(nv):
+            out_curve[i, k, 0] = (poses[i, k, coupler, 0] - mx) / rms
+            out_curve[i, k, 1] = (poses[i, k, coupler, 1] - my) / rms
+        if _is_closed(out_curve[i], nv) != closed[i]:
+            reason[i] = _AMBIGUOUS
+            continue
+        if closed[i]:
+            fit_into(out_curve[i], nv, True, ops_closed, out_ctrl[i])
+        else:
+            fit_into(out_curve[i], nv, False, ops_open, out_ctrl[i])
+        reason[i] = _OK
+
+
+# --- one type's batch ---------------------------------------------------------------------
+
+def _simulate_type(rng, t: int, m: int, rejected: dict, want_curve: bool, params=None):
+    """Sample, screen, simulate and post-process m candidates of type t.
+
+    Returns dict of arrays for the valid ones: joints (v, 8, 2), ctrl (v, 64, 2), curve
+    (v, 360, 2) when asked for (all float64, canonical), closed, n_valid, start."""
+    info = _type_info(t)
+    name = TYPES[t]
+    joints = sample_joints(rng, t, m, params)
+    code = screen(t, joints)
+    rejected["coincident"] += int(np.sum(code == 1))
+    rejected["link_ratio"] += int(np.sum(code == 2))
+    joints = joints[code == 0]
+    mm = len(joints)
+    dummy = np.zeros((1, 1, 2))
+    ops_c, ops_o = fit_operators(True), fit_operators(False)
+    if mm:  # coarse pre-screen
+        coarse = simulate_batch(name, joints, COARSE_STEPS, check=False)
+        reason = np.empty(mm, np.int64)
+        _postprocess(coarse.poses, coarse.n_valid, coarse.closed, joints, info.coupler,
+                     MIN_COARSE_VALID, MIN_COARSE_RMS, *COARSE_LIMIT, False, ops_c, ops_o,
+                     reason, dummy, dummy, dummy)
+        for c in (_MOTION, _NONFINITE, _SMALL, _RANGE):
+            rejected[_COARSE_REASONS[c]] += int(np.sum(reason == c))
+        keep = reason == _OK
+        fwd = coarse.n_valid - 1 - coarse.n_backward
+        key = np.where(coarse.closed, -1, fwd * (COARSE_STEPS + 1) + coarse.n_backward)
+        order = np.flatnonzero(keep)[np.argsort(key[keep], kind="stable")]
+        joints = joints[order]
+        mm = len(joints)
+    out = {"joints": np.zeros((0, MAX_JOINTS, 2)), "ctrl": np.zeros((0, K_CTRL, 2)),
+           "closed": np.zeros(0, bool), "n_valid": np.zeros(0, np.int64),
+           "start": np.zeros(0, np.int64)}
+    if want_curve:
+        out["curve"] = np.zeros((0, STEPS, 2))
+    if not mm:
+        return out
+    sim = simulate_batch(name, joints, STEPS, check=False)
+    reason = np.empty(mm, np.int64)
+    cj = np.full((mm, MAX_JOINTS, 2), np.nan)
+    curve = np.full((mm, STEPS, 2), np.nan)
+    ctrl = np.empty((mm, K_CTRL, 2))
+    _postprocess(sim.poses, sim.n_valid, sim.closed, joints, info.coupler, MIN_VALID, MIN_RMS,
+                 LIMIT, LIMIT, True, ops_c, ops_o, reason, cj, curve, ctrl)
+    for c in range(1, 6):
+        rejected[_KERNEL_REASONS[c]] += int(np.sum(reason == c))
+    ok = np.flatnonzero(reason == _OK)
+    out.update(joints=cj[ok], ctrl=ctrl[ok], closed=sim.closed[ok].copy(),
+               n_valid=sim.n_valid[ok].copy(), start=sim.n_backward[ok].copy())
+    if want_curve:
+        out["curve"] = curve[ok]
+    return out
+
+
+def _least(quota: int) -> int:
+    """The fewest samples of each kind (closed, open) among quota: floor(CLOSED_MIN quota)."""
+    return math.floor(CLOSED_MIN * quota + 1e-9)
+
+
+def _split(quota: int, n_closed: int, n_open: int) -> int | None:
+    """Closed samples to keep of quota (each kind at least _least(quota), otherwise the
+    natural proportion), or None while n_closed, n_open cannot give that."""
+    lo = _least(quota)
+    if n_closed < lo or n_open < lo or n_closed + n_open < quota:
+        return None
+    natural = round(quota * n_closed / (n_closed + n_open)) if quota else 0
+    return int(min(max(natural, lo, quota - n_open), quota - lo, n_closed))
+
+
+def _generate_type(rng, t: int, quota: int, stats: dict, want_curve: bool):
+    """quota valid samples of type t with the closed window; arrays as _simulate_type's.
+
+    Rounds of candidates sized from the expected acceptance of each kind (ACCEPTANCE as a
+    prior worth PRIOR_WEIGHT candidates, updated by this call's counts), so that little
+    beyond the quota is simulated; what is left over counts as ``balance``."""
+    pools = {True: [], False: []}
+    have = {True: 0, False: 0}
+    cands = 0
+    prior = dict(zip((True, False), ACCEPTANCE[TYPES[t]]))
+    lo = _least(quota)
+    while (k := _split(quota, have[True], have[False])) is None:
+        acc = {kind: (have[kind] + PRIOR_WEIGHT * prior[kind]) / (cands + PRIOR_WEIGHT)
+               for kind in (True, False)}
+        need = max((lo - have[True]) / acc[True], (lo - have[False]) / acc[False],
+                   (quota - have[True] - have[False]) / (acc[True] + acc[False]))
+        m = int(min(MAX_BATCH, math.ceil(need * (1.0 if cands == 0 else 1.1)) + 4))
+        got = _simulate_type(rng, t, m, stats["rejected"], want_curve)
+        cands += m
+        for kind in (True, False):
+            sel = got["closed"] == kind
+            pools[kind].append({key: v[sel] for key, v in got.items()})
+            have[kind] += int(sel.sum())
+    stats["candidates"] += cands
+    stats["candidates_per_type"][t] += cands
+    stats["valid"] += have[True] + have[False]
+    stats["rejected"]["balance"] += have[True] + have[False] - quota
+    take = {True: k, False: quota - k}
+    parts = []
+    for kind in (True, False):
+        joined = {key: np.concatenate([p[key] for p in pools[kind]]) for key in pools[kind][0]}
+        parts.append({key: v[:take[kind]] for key, v in joined.items()})
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def _generate(rng: np.random.Generator, quotas: np.ndarray, want_curve: bool):
+    """Samples of every type by quota (24,), shuffled. -> (arrays dict float64, Stats)."""
+    stats = {"candidates": 0, "valid": 0, "rejected": dict.fromkeys(REASONS, 0),
+             "candidates_per_type": np.zeros(N_TYPES, np.int64)}
+    empty = {"joints": np.zeros((0, MAX_JOINTS, 2)), "ctrl": np.zeros((0, K_CTRL, 2)),
+             "closed": np.zeros(0, bool), "n_valid": np.zeros(0, np.int64),
+             "start": np.zeros(0, np.int64)}
+    if want_curve:
+        empty["curve"] = np.zeros((0, STEPS, 2))
+    parts, types = [empty], [np.zeros(0, np.int64)]
+    for t in range(N_TYPES):
+        if quotas[t]:
+            parts.append(_generate_type(rng, t, int(quotas[t]), stats, want_curve))
+            types.append(np.full(int(quotas[t]), t, np.int64))
+    keys = parts[0].keys()
+    data = {key: np.concatenate([p[key] for p in parts]) for key in keys}
+    data["type_idx"] = np.concatenate(types)
+    perm = rng.permutation(len(data["type_idx"]))
+    data = {key: v[perm] for key, v in data.items()}
+    data["tokens"] = encode_batch(data["type_idx"], data["joints"])
+    kept = len(perm)
+    st = Stats(stats["candidates"], stats["rejected"], stats["valid"], kept,
+               int(data["closed"].sum()), np.bincount(data["type_idx"], minlength=N_TYPES),
+               stats["candidates_per_type"])
+    return data, st
+
+
+def _chunk(data: dict, want_curve: bool) -> Chunk:
+    return Chunk(ctrl=data["ctrl"].astype(np.float32), closed=data["closed"],
+                 tokens=data["tokens"], type_idx=data["type_idx"],
+                 joints=data["joints"].astype(np.float32), n_valid=data["n_valid"],
+                 start=data["start"],
+                 curve=data["curve"].astype(np.float32) if want_curve else None)
+
+
+def sample_chunk(rng: np.random.Generator, n: int, *, curves: bool = False) -> tuple[Chunk, Stats]:
+    """n valid training samples (types by a multinomial draw of TYPE_WEIGHTS), shuffled, and
+    the counts of what was sampled and rejected. curves=True also returns the curves."""
+    quotas = rng.multinomial(int(n), TYPE_WEIGHTS)
+    data, st = _generate(rng, quotas, curves)
+    return _chunk(data, curves), st
+
+
+def chunk_rng(seed: int, index: int, key: int = TRAIN_KEY) -> np.random.Generator:
+    """The generator of training chunk `index` of `seed` (key VALSET_KEY: the validation set's)."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key, int(index))))
+
+
+def stream(seed: int, chunk: int = 4096, *, start: int = 0, curves: bool = False) -> Iterator[Chunk]:
+    """Endless reproducible training chunks of `chunk` samples: chunk i (from `start`, so a
+    worker can resume or take every k-th) is sample_chunk(chunk_rng(seed, i), chunk). Only
+    one chunk is in memory at a time."""
+    i = int(start)
+    while True:
+        yield sample_chunk(chunk_rng(seed, i), chunk, curves=curves)[0]
+        i += 1
