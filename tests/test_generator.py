@@ -1,0 +1,90 @@
+"""The generator wrapper: user frame in and out, prefixes, and the quality figures' plumbing.
+
+A tiny random model stands in for the shipped one (the frame handling is what is tested)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import engine
+from engine.curves import Affine
+from engine.model import tokens as tk
+from engine.model.generator import Generator, crank_bins, load_generator, prepare_curve, to_user
+from engine.model.make_valset import load as load_valset
+from engine.model.network import MechTransformer, ModelConfig
+from engine.model.quality import evaluate
+
+
+@pytest.fixture(scope="module")
+def gen():
+    torch.manual_seed(0)
+    model = MechTransformer(ModelConfig(d_model=32, n_heads=2, n_enc=1, n_dec=1, d_ff=64)).eval()
+    return Generator(model, {"note": "random weights"})
+
+
+def _ellipse(center=(1200.0, 850.0), scale=40.0, angle=0.7, n=150):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    p = np.c_[np.cos(t), 0.5 * np.sin(t)] * scale
+    c, s = np.cos(angle), np.sin(angle)
+    return p @ np.array([[c, s], [-s, c]]) + center
+
+
+def test_prepare_curve_canonical_frame():
+    inp = prepare_curve(_ellipse())
+    assert inp.closed and inp.ctrl.shape == (64, 2)
+    even = engine.resample_arclength(inp.norm.apply(_ellipse()), 2000, closed=True)
+    assert np.abs(even.mean(axis=0)).max() < 1e-3 and abs(np.sqrt(even.var(0).sum()) - 1) < 1e-3
+
+
+def test_outputs_in_user_frame(gen):
+    curve = _ellipse()
+    out = gen.generate(curve, 6, temperature=1.0, seed=1)
+    assert len(out) == 6
+    inp = prepare_curve(curve)
+    for g in out:
+        assert g.mech_type in engine.TYPES and g.joints.shape == (engine.get_topology(g.mech_type).n_joints, 2)
+        # decoded joints are bin centres in the canonical frame, mapped by the curve's frame
+        _, canon = tk.decode_tokens(g.tokens)
+        np.testing.assert_allclose(inp.norm.apply(g.joints), canon, atol=1e-9)
+        if g.valid:
+            engine.simulate(g.mech_type, g.joints)  # ready for the simulator
+
+
+def test_type_and_crank_prefix(gen):
+    out = gen.generate(_ellipse(), 4, temperature=1.0, seed=2, mech_type="RRRR", crank=(0.5, np.pi / 4))
+    want = crank_bins(0.5, np.pi / 4)
+    for g in out:
+        assert g.mech_type == "RRRR"
+        assert list(g.tokens[2:4] - tk.COORD_OFFSET) == list(want)
+        crank = prepare_curve(_ellipse()).norm.apply(g.joints)
+        np.testing.assert_allclose(crank[1] - crank[0], tk.bin_centre(want), atol=1e-9)
+
+
+def test_affine_rows_are_mapped_back(gen):
+    curve = _ellipse(center=(0.0, 0.0), scale=1.0)
+    aff = Affine(np.pi / 2, np.array([0.3, 0.0]))
+    (g,) = gen.generate(curve, 1, temperature=0.0, affine=aff)
+    inp = prepare_curve(curve)
+    _, canon = tk.decode_tokens(g.tokens)
+    np.testing.assert_allclose(inp.norm.apply(g.joints), aff.invert(canon), atol=1e-9)
+    manual = to_user(inp, g.tokens, tk.type_index(g.mech_type), np.vstack([canon, np.full((8 - len(canon), 2), np.nan)]), aff)
+    np.testing.assert_allclose(manual.joints, g.joints)
+
+
+def test_greedy_deterministic(gen):
+    a = gen.generate(_ellipse(), 3, temperature=0.0)
+    b = gen.generate(_ellipse(), 3, temperature=0.0)
+    assert all(np.array_equal(x.tokens, y.tokens) for x, y in zip(a, b))
+
+
+def test_missing_weights_file_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no trained generator"):
+        load_generator(tmp_path / "none.pt")
+
+
+def test_quality_figures_on_two_curves(gen):
+    r = evaluate(gen, load_valset(), n_curves=2, samples=4)
+    assert r["n_curves"] == 2 and 0 <= r["valid_rate"] <= 1 and 0 <= r["crank_hit_rate"] <= 1
+    assert r["best56_median_dtw"] <= r["greedy_median_dtw"] or not np.isfinite(r["greedy_median_dtw"])
