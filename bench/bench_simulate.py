@@ -52,11 +52,12 @@ def _six_bars(n: int, seed: int = 1) -> np.ndarray:
     return np.array(out[:n])
 
 
-def _ours(mech_type: str, joints: np.ndarray, threads: int):
+def _ours(mech_type: str, joints: np.ndarray, threads: int, coupler_only: bool = False):
     """Contender for best_chunked: simulate joints[sl] on `threads` numba threads."""
     def run(sl: slice) -> np.ndarray:
         numba.set_num_threads(threads)
-        return simulate_batch(mech_type, joints[sl], STEPS, check=False).closed
+        return simulate_batch(mech_type, joints[sl], STEPS, check=False,
+                              coupler_only=coupler_only).closed
     return run
 
 
@@ -71,6 +72,7 @@ def main() -> None:
     # RRRR: ours on 1 and 2 threads and pylinkage's fast path, interleaved per chunk of 500
     py_run = prepare_kernel(four, STEPS)  # construction + warm-up, untimed
     t4, r4 = best_chunked({"ours1": _ours("RRRR", four, 1), "ours2": _ours("RRRR", four, 2),
+                           "ours1c": _ours("RRRR", four, 1, True),
                            "pylinkage": py_run}, len(four), 500, repeat=3)
     t6, r6 = best_chunked({"ours1": _ours("Watt1T1A1", six, 1),
                            "ours2": _ours("Watt1T1A1", six, 2)}, len(six), 500, repeat=5)
@@ -98,6 +100,9 @@ def main() -> None:
             ratio = (f"{py_w / w:11.1f} {py_c / c:10.1f}" if name == "RRRR"
                      else f"{'':>11s} {'':>10s}")
             print(f"{name:10s} {threads:7d} {w:9.2f} {c:9.2f} {ratio}")
+    w, c = us[("RRRR", "ours1c")]
+    print(f"{'RRRR cplr':10s} {1:7d} {w:9.2f} {c:9.2f} {py_w / w:11.1f} {py_c / c:10.1f}   "
+          "(coupler_only=True: only the coupler path is written)")
     print(f"{'pylinkage':10s} {1:7d} {py_w:9.2f} {py_c:9.2f} {1.0:11.1f} {1.0:10.1f}   "
           "(RRRR; pylinkage.solver.simulate per mechanism, numba; construction excluded)")
     print(f"max |coupler(pylinkage) - coupler(ours)|, {len(four)} RRRR x {STEPS} steps: "

@@ -28,6 +28,9 @@ from engine.metrics import (
     transmission_angle,
 )
 from engine.selection import PRESETS, Weights, pareto_front, scores, select, weights_for
+from engine.pool import Candidate, Pool
+from engine.pipeline import get_generator, synthesize
+from engine.sampling import AFFINE_GRID, CRANK_GRID, DENSE_GRID, GridPoint
 from engine.simulation import BatchMotion, Motion, simulate, simulate_batch
 from engine.topologies import TYPES, get_topology
 
@@ -39,4 +42,6 @@ __all__ = [
     "dtw", "dtw_batch", "dtw_align", "Smoothness", "smoothness", "smoothness_batch",
     "smoothness_loss", "speed_profile", "speed_metric", "sparc", "transmission_angle",
     "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
+    "synthesize", "get_generator", "Pool", "Candidate", "GridPoint", "AFFINE_GRID", "CRANK_GRID",
+    "DENSE_GRID",
 ]

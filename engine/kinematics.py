@@ -274,7 +274,7 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale, init,
-              cos_t, sin_t, direction, n_max, alive, out, row0, col0, n_out):
+              cos_t, sin_t, direction, n_max, alive, out, row0, col0, out_idx):
     """One run of L lanes from the initial pose init (n_internal, 2, L) in `direction`.
 
     n_max: (L,) most poses past the initial one each lane may take; alive: (L,) lanes that
@@ -306,9 +306,9 @@ def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign,
             if run[l]:
                 if ok[l]:
                     reached[l] = k
-                    for j in range(n_out):
-                        out[row0 + l, col0 + k - 1, j, 0] = pos[j, 0, l]
-                        out[row0 + l, col0 + k - 1, j, 1] = pos[j, 1, l]
+                    for j in range(out_idx.shape[0]):
+                        out[row0 + l, col0 + k - 1, j, 0] = pos[out_idx[j], 0, l]
+                        out[row0 + l, col0 + k - 1, j, 1] = pos[out_idx[j], 1, l]
                 else:
                     run[l] = False
         p2, p1, pos = p1, pos, p2  # rotate the buffers (ground joints are the same in all)
@@ -317,7 +317,7 @@ def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign,
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start, L,
-                    cos_t, sin_t, n_out, poses, n_valid, n_back, closed):
+                    cos_t, sin_t, out_idx, poses, n_valid, n_back, closed):
     """Simulate mechanisms start .. start+L-1 of inits (N, n_internal, 2) into poses."""
     N, n_int = inits.shape[0], inits.shape[1]
     steps = cos_t.shape[0]
@@ -348,14 +348,15 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
                 - (inits[i, i1, 1] - inits[i, i0, 1]) * (inits[i, i2, 0] - inits[i, i0, 0]))
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, 1, n_out)
+                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, 1, out_idx)
     back_alive = np.zeros(L, np.bool_)
     for l in range(L):
         back_alive[l] = alive[l] and nf[l] < steps - 1
         n_max[l] = steps - 1 - nf[l]
+    n_out = out_idx.shape[0]
     bwd = np.empty((L, steps - 1, n_out, 2))
     nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, n_out)
+                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, out_idx)
     for l in range(L):
         i = start + l
         if not alive[l]:
@@ -365,7 +366,7 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
         n_back[i] = b
         closed[i] = nf[l] == steps - 1
         for j in range(n_out):
-            poses[i, 0, j, 0], poses[i, 0, j, 1] = inits[i, j, 0], inits[i, j, 1]
+            poses[i, 0, j, 0], poses[i, 0, j, 1] = inits[i, out_idx[j], 0], inits[i, out_idx[j], 1]
         if b == 0:
             continue
         for r in range(nf[l], -1, -1):  # the initial pose and the forward run move up by b
@@ -381,10 +382,11 @@ LANES = 16
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, sin_t, n_out, poses):
+def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx, poses):
     """Simulate inits (N, n_internal, 2) in parallel blocks of LANES; rows with not ok[i] skip.
 
-    cos_t, sin_t: (steps,) cos/sin of k * 2 pi / steps. poses: (N, steps, n_out, 2) output,
+    cos_t, sin_t: (steps,) cos/sin of k * 2 pi / steps. out_idx: (k,) the joints to output.
+    poses: (N, steps, k, 2) output,
     NaN-filled by the caller, ordered by crank angle. Returns (n_valid, n_backward, closed)
     (N,) arrays: pose k of mechanism i has crank angle (k - n_backward[i]) * 2 pi / steps.
     """
@@ -395,5 +397,5 @@ def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, s
     n_blocks = (n + LANES - 1) // LANES
     for blk in prange(n_blocks):
         _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
-                        cos_t, sin_t, n_out, poses, n_valid, n_back, closed)
+                        cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
     return n_valid, n_back, closed

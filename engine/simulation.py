@@ -49,7 +49,8 @@ class Motion:
 class BatchMotion:
     """Many motions of one type.
 
-    poses: (N, steps, n_joints, 2) float64, NaN past n_valid[i] (and for invalid inputs).
+    poses: (N, steps, k, 2) float64 of the joints `joint_ids` (all n_joints by default, the
+    coupler alone with coupler_only), NaN past n_valid[i] (and for invalid inputs).
     n_valid: (N,) int64, 0 for an input that failed validation. n_backward: (N,) int64, the
     poses before the initial one (pose k of mechanism i has crank angle
     (k - n_backward[i]) * 2 pi / steps). closed: (N,) bool.
@@ -60,14 +61,17 @@ class BatchMotion:
     n_valid: np.ndarray
     n_backward: np.ndarray
     closed: np.ndarray
+    joint_ids: tuple[int, ...]
 
     @property
     def coupler(self) -> np.ndarray:
         """(N, steps, 2) coupler paths, NaN past n_valid."""
-        return self.poses[:, :, get_topology(self.mech_type).coupler]
+        return self.poses[:, :, self.joint_ids.index(get_topology(self.mech_type).coupler)]
 
     def motion(self, i: int) -> Motion:
-        """Mechanism i's motion as a Motion."""
+        """Mechanism i's motion as a Motion (needs all joints: not with coupler_only)."""
+        if len(self.joint_ids) != get_topology(self.mech_type).n_joints:
+            raise ValueError("motion() needs every joint; simulate without coupler_only")
         nv, steps = int(self.n_valid[i]), self.poses.shape[1]
         angles = (np.arange(nv) - self.n_backward[i]) * (2 * np.pi / steps)
         return Motion(self.mech_type, self.poses[i, :nv].copy(), angles, bool(self.closed[i]))
@@ -133,12 +137,13 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
 
 
 def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
-                   check: bool = True) -> BatchMotion:
+                   check: bool = True, coupler_only: bool = False) -> BatchMotion:
     """Simulate N mechanisms of one type in one parallel numba call.
 
     joints: (N, n, 2) float64, user units. Rows that fail validation get n_valid 0 (no
     exception). check=False skips the per-row validation (the caller guarantees distinct,
-    finite joints), which matters for data generation.
+    finite joints), which matters for data generation. coupler_only=True records only the
+    coupler joint (a fifth of the output for a four-bar: faster when only paths are needed).
     """
     try:
         n = get_topology(mech_type).n_joints
@@ -151,9 +156,10 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     plan = get_plan(mech_type)
     ok = valid_mask(mech_type, joints) if check else np.isfinite(joints).all(axis=(1, 2))
     inits = internal_pose(mech_type, np.where(ok[:, None, None], joints, 0.0))
-    poses = np.full((joints.shape[0], steps, n, 2), np.nan)
+    ids = (get_topology(mech_type).coupler,) if coupler_only else tuple(range(n))
+    poses = np.full((joints.shape[0], steps, len(ids), 2), np.nan)
     cos_t, sin_t = _angle_table(steps)
     n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
                                             plan.triangles, np.ascontiguousarray(inits), ok,
-                                            cos_t, sin_t, n, poses)
-    return BatchMotion(mech_type, poses, n_valid, n_back, closed)
+                                            cos_t, sin_t, np.array(ids, np.int64), poses)
+    return BatchMotion(mech_type, poses, n_valid, n_back, closed, ids)

@@ -153,3 +153,15 @@ def test_batch_marks_invalid_rows_without_raising():
     res = simulate_batch("RRRR", np.stack([good, bad, good]))
     assert list(res.n_valid) == [360, 0, 360]
     assert np.all(np.isnan(res.poses[1]))
+
+
+def test_coupler_only_equals_full(ref):
+    idx = [i for i in range(139) if ref["type"][i] == "Steph3T1A2"]
+    joints = np.stack([_case(ref, i)[1] for i in idx])
+    full = simulate_batch("Steph3T1A2", joints)
+    only = simulate_batch("Steph3T1A2", joints, coupler_only=True)
+    assert only.poses.shape[2] == 1
+    np.testing.assert_array_equal(only.coupler, full.coupler)
+    np.testing.assert_array_equal(only.n_valid, full.n_valid)
+    with pytest.raises(ValueError):
+        only.motion(0)

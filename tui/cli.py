@@ -31,6 +31,26 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("mechs", help="JSON list of {type, joints} or DSL strings, or CSV")
     sim.add_argument("--steps", type=int, default=360, help="poses per crank turn (default 360)")
     sim.add_argument("--out", help="write coupler paths to this CSV (default: standard output)")
+    sel = sub.add_parser("select", help="synthesize a candidate pool for a curve and select one")
+    sel.add_argument("curve", help="target curve file (CSV/TSV/JSON/NPY/SVG, user units)")
+    sel.add_argument("--strategy", choices=("affine", "crank", "combined", "dense"), default="combined",
+                     help="sampling grid: affine 56, crank 56, combined 112, dense 224 (default combined)")
+    weight = sel.add_mutually_exclusive_group()
+    weight.add_argument("--preset", choices=("curve", "balanced", "smooth"), default=None,
+                        help="selection weights: curve w_c=1, balanced 0.5 (default), smooth 0")
+    weight.add_argument("--weight", type=float, default=None, metavar="W_C",
+                        help="w_c in [0, 1], the weight on DTW (w_s = 1 - w_c)")
+    sel.add_argument("--alpha", type=float, default=0.5, help="L_smooth = alpha CV_s + (1 - alpha) J_hat")
+    sel.add_argument("--generator", choices=("model",), default="model", help="candidate generator")
+    sel.add_argument("--type", default=None, help="fix the mechanism type (e.g. RRRR)")
+    sel.add_argument("--refine", action="store_true", help="locally refine the selected candidate")
+    sel.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    sel.add_argument("--dtw-mode", choices=("plain", "invariant"), default=None,
+                     help="default: invariant for a closed target, plain for an open one")
+    sel.add_argument("--csv", metavar="OUT", help="write the candidates as CSV ('-': standard output)")
+    sel.add_argument("--json", metavar="OUT", help="write the pool as JSON ('-': standard output)")
+    sel.add_argument("--selected-only", action="store_true", help="CSV/JSON hold only the selection")
+    sel.add_argument("--model", metavar="PATH", help="model weights (default engine/data/generator.pt)")
     tr = sub.add_parser("train", help="train (or resume training) the generative model")
     tr.add_argument("out_dir", help="folder for ckpt.pt (resumable) and model.pt (shippable)")
     tr.add_argument("--steps", type=int, default=14000, help="optimizer steps (schedule length)")
@@ -114,11 +134,128 @@ def _simulate(args) -> int:
     return ExitCode.OK
 
 
+def _fmt_params(params) -> str:
+    """A grid point in a few characters: R<rotation deg> (tx,ty) for affine, r<radius>@<deg>
+    for a crank prefix."""
+    parts = []
+    if "rotation_deg" in params:
+        parts.append(f"R{params['rotation_deg']:g} ({params['tx']:g},{params['ty']:g})")
+    if "crank_r" in params:
+        parts.append(f"r{params['crank_r']:g}@{params['crank_theta_deg']:g}")
+    return " ".join(parts)
+
+
+def _select(args) -> int:
+    import json
+    import math
+    from pathlib import Path
+
+    import engine
+    from engine.atomic import atomic_open
+    from engine.pipeline import check_mech_type, get_generator, synthesize
+    from engine.pool import CSV_COLUMNS
+
+    def fail(message) -> int:
+        text = " ".join(str(message).split())
+        print(f"smoothsynth: {text}", file=sys.stderr)
+        return ExitCode.USAGE
+
+    for name, value in (("--weight", args.weight), ("--alpha", args.alpha)):
+        if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            return fail(f"{name} must lie in [0, 1], got {value:g}")
+    try:
+        mech_type = check_mech_type(args.type)
+    except ValueError as exc:
+        return fail(exc)
+    if args.csv == "-" and args.json == "-":
+        return fail("only one of --csv and --json can write to standard output")
+    for opt, out in (("--csv", args.csv), ("--json", args.json)):
+        if out and out != "-" and not Path(out).resolve().parent.is_dir():
+            return fail(f"{opt} {out}: no such directory")
+    try:
+        curve = engine.load_curve(args.curve)
+    except engine.CurveError as exc:
+        return fail(exc)
+    try:
+        gen = get_generator(args.model)
+    except FileNotFoundError as exc:
+        return fail(exc)
+    except Exception as exc:  # a file that is not a model: torch/pickle errors of any kind
+        first = str(exc).split(". ")[0][:120]
+        return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
+                    f"({type(exc).__name__}: {first})")
+    try:
+        pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
+                          weights=args.weight, alpha=args.alpha, mech_type=mech_type,
+                          refine=args.refine, seed=args.seed, dtw_mode=args.dtw_mode)
+    except ValueError as exc:  # e.g. a curve the fit cannot use
+        return fail(exc)
+    if pool.selected is None:
+        lost = ", ".join(f"{k} {v}" for k, v in pool.dropped.items() if v)
+        print(f"smoothsynth: no candidate survived ({lost}); nothing written", file=sys.stderr)
+        return ExitCode.FAILURE
+
+    def write_csv(fh) -> None:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(pool.csv_rows(args.selected_only))
+
+    text = json.dumps(pool.to_dict(args.selected_only), allow_nan=False) + "\n" if args.json else None
+    for out, write in ((args.csv, write_csv), (args.json, lambda fh: fh.write(text))):
+        if not out:
+            continue
+        if out == "-":
+            write(sys.stdout)
+            sys.stdout.flush()
+            continue
+        try:
+            with atomic_open(out, newline="") as fh:
+                write(fh)
+        except OSError as exc:
+            return fail(f"{out}: cannot write ({exc.strerror or exc})")
+
+    from rich.console import Console
+    from rich.table import Table
+
+    w = pool.weights
+    dropped = sum(pool.dropped.values())
+    from rich import box
+
+    table = Table(title=f"Pareto set: {len(pool.pareto_indices)} of {len(pool)} candidates "
+                        f"({pool.strategy}: {pool.grid_size} sampled, {dropped} dropped)",
+                  caption=f"DTW {pool.dtw_mode}; w_c {w.w_c:g}, w_s {w.w_s:g}, alpha {pool.alpha:g}; "
+                          f"* selected; {pool.timings['total']:.2f} s", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    mixed = pool.strategy == "combined"  # else the title names every candidate's strategy
+    for col in ("", "id", *(("strategy",) if mixed else ()), "grid point", "type", "DTW",
+                "L_smooth", "score"):
+        table.add_column(col, justify="left" if col in ("strategy", "grid point", "type") else "right",
+                         no_wrap=True)
+    for i in pool.pareto_indices:
+        c = pool.candidates[i]
+        table.add_row("*" if c.selected else "", str(c.id), *((c.strategy,) if mixed else ()),
+                      _fmt_params(c.params), c.mech_type, f"{c.dtw:.3f}", f"{c.l_smooth:.4f}",
+                      f"{c.score:.4f}", style="bold" if c.selected else None)
+    console = Console(stderr="-" in (args.csv, args.json))
+    console.print(table)
+    c = pool.selected
+    console.print(f"selected: id {c.id} ({c.strategy} {_fmt_params(c.params)}) {engine.format_dsl(c.mechanism)}")
+    if pool.refinement is not None:
+        r = pool.refinement
+        b, a = r["before"], r["after"]
+        console.print(f"refined ({r['n_evals']} evaluations, {r['seconds']:.2f} s): score {b['score']:.4f} -> "
+                      f"{a['score']:.4f}, DTW {b['dtw']:.4f} -> {a['dtw']:.4f}, L_smooth "
+                      f"{b['l_smooth']:.4f} -> {a['l_smooth']:.4f}")
+    return ExitCode.OK
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     if args.command == "simulate":
         return int(_simulate(args))
+    if args.command == "select":
+        return int(_select(args))
     if args.command == "train":
         return int(_train(args))
     parser.print_help()
