@@ -1,0 +1,60 @@
+"""Ship a training checkpoint: weights to engine/data/generator.pt, its record to generator.json.
+
+``python -m engine.model.export train_runs/gen1/ckpt.pt [--eval N]`` copies the weights (float32,
+config, training record: command, steps, samples, wall time, data settings, loss history) and
+measures the quality figures of `engine.model.quality` on the first N validation curves; the
+figures go into both files' records.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+from pathlib import Path
+
+import torch
+
+from engine.model.generator import DEFAULT_PATH, Generator
+from engine.model.make_valset import load as load_valset
+from engine.model.quality import evaluate
+from engine.model.train import load_model, save_model
+
+COMMAND = ("python -m engine.model.train train_runs/gen1 --steps 14000 --batch-size 256 "
+           "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250")
+
+
+def export(ckpt: Path, out: Path = DEFAULT_PATH, n_eval: int = 100) -> dict:
+    """Write out (weights + record) and out.with_suffix('.json') (the record); returns it."""
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    model = load_model(ckpt)
+    vals = [h for h in state.get("history", []) if "val" in h]
+    record = {
+        "command": COMMAND, "step": int(state["step"]), "schedule_steps": state["train_args"]["steps"],
+        "samples": int(state["samples"]), "wall_s": float(state["wall"]),
+        "train_args": state["train_args"], "config": model.config.to_dict(),
+        "params": model.n_params(), "last_val": vals[-1] if vals else None,
+        "torch": str(torch.__version__), "machine": f"{platform.machine()} {os.cpu_count()} CPUs",
+    }
+    if n_eval:
+        record["quality"] = evaluate(Generator(model, record), load_valset(), n_curves=n_eval)
+    save_model(model, out, record)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, out.with_suffix(".json"))
+    return record
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("ckpt", type=Path)
+    p.add_argument("--out", type=Path, default=DEFAULT_PATH)
+    p.add_argument("--eval", type=int, default=100, help="validation curves to score (0: none)")
+    a = p.parse_args(argv)
+    rec = export(a.ckpt, a.out, a.eval)
+    print(json.dumps({k: rec[k] for k in ("step", "samples", "quality") if k in rec}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
