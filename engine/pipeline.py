@@ -22,8 +22,9 @@
    (module `_refine`), reported in `pool.refinement`.
 
 Generators: "model" (the shipped weights, `engine/data/generator.pt`, loaded once per process
-and path by `get_generator`), or a `Generator` instance. (The issue's "retrieval" generator is
-not implemented.)
+and path by `get_generator`), "retrieval" (nearest neighbours in a simulated database,
+`engine.retrieval.get_retrieval`: built and cached on first use), or any object with
+`Generator.decode`'s contract (a `Generator`, an `engine.retrieval.RetrievalGenerator`).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ from engine.topologies import TYPES, get_topology
 __all__ = ["DROP_REASONS", "DTW_MODES", "GENERATORS", "MIN_POSES", "get_generator", "synthesize"]
 
 DTW_MODES = ("plain", "invariant")
-GENERATORS = ("model",)
+GENERATORS = ("model", "retrieval")
 DROP_REASONS = ("invalid joints", "does not move", "too few poses", "non-finite score")
 MIN_MOVING = 4  # poses a mechanism must reach to count as moving (Motion.moves)
 MIN_POSES = 8  # poses a candidate needs to be scored
@@ -129,6 +130,10 @@ def _resolve_generator(generator) -> Generator:
         return generator
     if generator == "model":
         return get_generator()
+    if generator == "retrieval":
+        from engine.retrieval import get_retrieval
+
+        return get_retrieval()
     if isinstance(generator, str):
         raise ValueError(f"unknown generator {generator!r}; choose one of: {', '.join(GENERATORS)}"
                          " (or pass a Generator)")
@@ -191,7 +196,8 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
 
     curve: (m, 2) points in user units, or a curve file path (`engine.load_curve`).
     strategy: 'affine' (56), 'crank' (56), 'combined' (112) or 'dense' (224), `engine.sampling`.
-    generator: 'model' or a `Generator`. preset / weights: `engine.selection.weights_for`
+    generator: 'model', 'retrieval' or an object with `Generator.decode` (module doc).
+    preset / weights: `engine.selection.weights_for`
     (weights = w_c, or a Weights, overrides the preset). alpha: L_smooth's CV_s weight.
     mech_type: fix every candidate's type. refine: refine the selected candidate. seed: the
     sampling seed (None: torch's global RNG, not reproducible). dtw_mode: 'plain',

@@ -265,7 +265,7 @@ def test_refinement_is_bounded_and_never_worse(gen, curve):
 
 def test_bad_arguments(gen, curve, monkeypatch, tmp_path):
     for kw in ({"strategy": "grid"}, {"preset": "fast"}, {"weights": 1.5}, {"alpha": 2.0},
-               {"mech_type": "RRRRR"}, {"dtw_mode": "cyclic"}, {"generator": "retrieval"}):
+               {"mech_type": "RRRRR"}, {"dtw_mode": "cyclic"}, {"generator": "nearest"}):
         with pytest.raises(ValueError):
             synthesize(curve, **{"generator": gen, **kw})
     with pytest.raises(engine.CurveError):

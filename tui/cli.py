@@ -41,7 +41,9 @@ def _build_parser() -> argparse.ArgumentParser:
     weight.add_argument("--weight", type=float, default=None, metavar="W_C",
                         help="w_c in [0, 1], the weight on DTW (w_s = 1 - w_c)")
     sel.add_argument("--alpha", type=float, default=0.5, help="L_smooth = alpha CV_s + (1 - alpha) J_hat")
-    sel.add_argument("--generator", choices=("model",), default="model", help="candidate generator")
+    sel.add_argument("--generator", choices=("model", "retrieval"), default="model",
+                     help="candidate generator: the learned model (default) or nearest neighbours "
+                          "in a simulated database (built and cached on first use)")
     sel.add_argument("--type", default=None, help="fix the mechanism type (e.g. RRRR)")
     sel.add_argument("--refine", action="store_true", help="locally refine the selected candidate")
     sel.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
@@ -145,6 +147,37 @@ def _fmt_params(params) -> str:
     return " ".join(parts)
 
 
+def _retrieval_generator():
+    """`engine.retrieval.get_retrieval`, with a rich progress bar on stderr while its database
+    is built (first use only; a cached database loads silently)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from engine.retrieval import get_retrieval
+
+    state = {}
+
+    def show(done: int, total: int) -> None:
+        if "bar" not in state:
+            state["bar"] = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                    TimeRemainingColumn(), console=Console(stderr=True))
+            state["bar"].start()
+            state["task"] = state["bar"].add_task("building the retrieval database (once)", total=total)
+        state["bar"].update(state["task"], completed=done)
+
+    try:
+        return get_retrieval(progress=show)
+    finally:
+        if "bar" in state:
+            state["bar"].stop()
+
+
 def _select(args) -> int:
     import json
     import math
@@ -176,14 +209,19 @@ def _select(args) -> int:
         curve = engine.load_curve(args.curve)
     except engine.CurveError as exc:
         return fail(exc)
-    try:
-        gen = get_generator(args.model)
-    except FileNotFoundError as exc:
-        return fail(exc)
-    except Exception as exc:  # a file that is not a model: torch/pickle errors of any kind
-        first = str(exc).split(". ")[0][:120]
-        return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
-                    f"({type(exc).__name__}: {first})")
+    if args.generator == "retrieval":
+        if args.model:
+            return fail("--model applies to --generator model only")
+        gen = _retrieval_generator()
+    else:
+        try:
+            gen = get_generator(args.model)
+        except FileNotFoundError as exc:
+            return fail(exc)
+        except Exception as exc:  # a file that is not a model: torch/pickle errors of any kind
+            first = str(exc).split(". ")[0][:120]
+            return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
+                        f"({type(exc).__name__}: {first})")
     try:
         pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
                           weights=args.weight, alpha=args.alpha, mech_type=mech_type,

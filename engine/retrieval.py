@@ -1,0 +1,397 @@
+"""A second, model-agnostic mechanism generator: nearest neighbours in a simulated database.
+
+`RetrievalGenerator.decode` has the contract of `engine.model.generator.Generator.decode`
+(canonical control points in; tokens, type indices and canonical joints out), so
+`engine.synthesize(..., generator="retrieval")` runs the same grids, simulation, scoring and
+selection on it: the selection framework does not depend on the learned model.
+
+The database (`load_retrieval`): DEFAULT_N = 200,000 simulated mechanisms of the training
+distribution (`engine.model.dataset.sample_chunk`), chunk i of CHUNK samples drawn from
+``SeedSequence(SEED, spawn_key=(KEY, i))`` (training chunks use spawn keys (0, i) and the
+validation set (1, i): a disjoint seed space), the last chunk holding the remainder, so
+the database of a given N is a pure function of N. Entries are stored sorted by (closed,
+type) (stable), so each closed flag and each (closed, type) is one contiguous slice.
+It is built on first use and cached as ``<cache dir>/retrieval-v<VERSION>-<N>.npz`` (cache
+dir: the argument, else ``$SMOOTHSYNTH_CACHE``, else ``~/.cache/smoothsynth``), written to a
+temporary file and renamed. Stored: ctrl (N, 64, 2) float16, closed bool, type_idx int8,
+tokens (N, 19) uint16, joints (N, 8, 2) float32 (the exact canonical joints, NaN past the
+joint count), and a JSON record (version, seed, key, n, chunk, CRC-32 of every array). A
+file that fails to load or validate (wrong version, seed, size, shapes, dtypes, checksum) is
+rebuilt and replaced. Build (measured on a 2-core machine busy with a training job, i.e.
+about one core): 4,600 entries/s (0.85 s per 4,096-entry chunk), 44 s for 200,000 (70 s
+when the job took more); the file is 72 MB and loads in 0.1-0.2 s.
+
+Query features: the 64 canonical control points flattened (128 values), Euclidean distance,
+only among entries with the query's closed flag. The distances are computed brute force
+(``|x|^2 - 2 q.x`` as one float32 matrix product per group of queries), the shortlist
+re-ranked with exact float64 differences (an entry's own control points are at distance 0).
+Like the model, the features are those of the canonical frame (centroid and rms radius
+normalized, not orientation, start point or direction): affine sampling rotates the query,
+and the 56 placements of the affine grid are 56 different queries.
+
+Rows (`decode`, `neighbours`): rows are curve-major, as for the model (curve c owns n[c]
+consecutive rows). Within a curve, rows are taken in order and each takes an entry that no
+earlier row of the same curve took (so a curve's rows are distinct mechanisms; if the
+database slice runs out, entries repeat). Each row picks from a window of the nearest
+not-yet-taken entries of its slice:
+
+- a free row (no crank prefix): temperature 0 takes the nearest, so row r of a curve is its
+  r-th nearest neighbour; temperature T > 0 samples among the top_k (None or 0: 8) nearest
+  with weights exp(-d / (T d_min)) (d the feature distance, d_min the window's smallest, so
+  the weights are scale-free: T = 1 gives an entry twice as far as the nearest e^-1 of its
+  weight), from ``numpy.random.default_rng(seed)`` (seed None: not reproducible).
+- type_prefix (an index, or (R,) per row, -1 free): the row's slice is that type's entries
+  of the curve's closed flag (entries of the other closed flag if there are none; ValueError
+  when the database holds no entry of the type).
+- crank_prefix (bins (2,), or (R, 2) per row, -1 free per coordinate; `crank_bins`): the
+  window is the CRANK_POOL = 64 nearest not-yet-taken entries, and the row takes the one
+  whose crank vector (joint 1 - joint 0, canonical, exact) is nearest the prefix's bin
+  centres (over the given coordinates; ties: the nearer curve); T > 0 samples among the
+  top_k of the window by crank distance e, weights exp(-e / (T e_min)). The returned tokens
+  keep the crank bins as stored: the prefix is soft here (a preference among close curves),
+  as the paper describes prefix conditioning, where the model decodes it literally.
+
+decode returns the stored tokens (R, 19) int64, type_idx (R,) int64 and the exact joints
+(R, 8, 2) float64 (the tokens are their quantization), NaN past each type's joint count.
+This module imports neither torch nor rich; `progress(done, total)` reports the build.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+import zlib
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from engine.model import tokens as tk
+
+__all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
+           "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval"]
+
+VERSION = 1
+SEED = 20260404  # the database's seed (training runs default to seed 0, the valset 20260101)
+KEY = 2  # spawn-key space of the database's chunks (training 0, validation 1)
+DEFAULT_N = 200_000
+CHUNK = 4096
+DEFAULT_TOP_K = 8
+CRANK_POOL = 64
+QUERY_BLOCK = 256  # queries per distance matrix (bounds memory: 256 x N float32)
+_MIN_SCALE = 1e-12
+
+# name -> (dtype, shape past N) of the stored arrays
+_ARRAYS = {"ctrl": (np.float16, (64, 2)), "closed": (np.bool_, ()), "type_idx": (np.int8, ()),
+           "tokens": (np.uint16, (tk.SEQ_LEN,)), "joints": (np.float32, (tk.MAX_JOINTS, 2))}
+
+Progress = Callable[[int, int], None]
+
+
+# ---- the database --------------------------------------------------------------------------
+
+def build_database(n: int = DEFAULT_N, *, progress: Progress | None = None,
+                   chunk: int = CHUNK) -> dict[str, np.ndarray]:
+    """The database's arrays (module doc), deterministic in n; progress(done, n) per chunk."""
+    from engine.model.dataset import chunk_rng, sample_chunk
+
+    n = _check_n(n)
+    parts, done, i = [], 0, 0
+    if progress is not None:
+        progress(0, n)
+    while done < n:
+        m = min(int(chunk), n - done)
+        c, _ = sample_chunk(chunk_rng(SEED, i, key=KEY), m)
+        parts.append(c)
+        done += m
+        i += 1
+        if progress is not None:
+            progress(done, n)
+
+    def cat(name):
+        return np.concatenate([getattr(p, name) for p in parts]) if parts else None
+
+    closed, type_idx = cat("closed"), cat("type_idx")
+    order = np.argsort(np.where(closed, 0, tk.N_TYPES) + type_idx, kind="stable")
+    out = {"ctrl": cat("ctrl")[order], "closed": closed[order], "type_idx": type_idx[order],
+           "tokens": cat("tokens")[order], "joints": cat("joints")[order]}
+    return {k: np.ascontiguousarray(v, dtype=_ARRAYS[k][0]) for k, v in out.items()}
+
+
+def _check_n(n) -> int:
+    if int(n) != n or n < 1:
+        raise ValueError(f"database size must be a positive integer, got {n!r}")
+    return int(n)
+
+
+def cache_path(n: int = DEFAULT_N, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Where the database of n entries is cached (module doc)."""
+    if cache_dir is None:
+        cache_dir = os.environ.get("SMOOTHSYNTH_CACHE") or Path.home() / ".cache" / "smoothsynth"
+    return Path(cache_dir).expanduser() / f"retrieval-v{VERSION}-{_check_n(n)}.npz"
+
+
+def _crc(arrays: dict[str, np.ndarray]) -> dict[str, int]:
+    return {k: zlib.crc32(np.ascontiguousarray(arrays[k]).data) for k in _ARRAYS}
+
+
+def _record(n: int, arrays: dict[str, np.ndarray]) -> dict:
+    return {"kind": "retrieval", "version": VERSION, "seed": SEED, "key": KEY, "n": n,
+            "chunk": CHUNK, "crc32": _crc(arrays)}
+
+
+def _save(path: Path, arrays: dict[str, np.ndarray], record: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, record=np.array(json.dumps(record)), **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _load(path: Path, n: int) -> tuple[dict[str, np.ndarray], dict]:
+    """The cached arrays and record; ValueError (or an I/O or zip error) when invalid."""
+    with np.load(path, allow_pickle=False) as f:
+        record = json.loads(str(f["record"][()]))
+        arrays = {k: f[k] for k in _ARRAYS}
+    want = {"kind": "retrieval", "version": VERSION, "seed": SEED, "key": KEY, "n": n,
+            "chunk": CHUNK}
+    if {k: record.get(k) for k in want} != want:
+        raise ValueError(f"record {record!r} is not {want!r}")
+    for k, (dtype, shape) in _ARRAYS.items():
+        if arrays[k].dtype != dtype or arrays[k].shape != (n, *shape):
+            raise ValueError(f"{k}: {arrays[k].dtype} {arrays[k].shape}")
+    if record.get("crc32") != _crc(arrays):
+        raise ValueError("checksum mismatch")
+    if np.any(arrays["type_idx"] < 0) or np.any(arrays["type_idx"] >= tk.N_TYPES):
+        raise ValueError("type index out of range")
+    return arrays, record
+
+
+def load_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = None,
+                   progress: Progress | None = None) -> RetrievalGenerator:
+    """The retrieval generator over the database of n (default DEFAULT_N) entries: loaded from
+    the cache (`cache_path`), or built (progress(done, n) per chunk) and cached when the file
+    is missing or invalid. `record["built"]` says which, `record["seconds"]` how long it took
+    (and `record["cache_error"]` why the file could not be written, if so)."""
+    n = _check_n(DEFAULT_N if n is None else n)
+    path = cache_path(n, cache_dir)
+    t0 = time.perf_counter()
+    try:
+        arrays, record = _load(path, n)
+        built = False
+    except Exception:  # noqa: BLE001 - missing, corrupt or stale: rebuilt
+        arrays = None
+    if arrays is None:
+        arrays = build_database(n, progress=progress)
+        record = _record(n, arrays)
+        built = True
+        try:
+            _save(path, arrays, record)
+        except OSError as exc:  # an unwritable cache costs the next process a rebuild only
+            record = {**record, "cache_error": f"{type(exc).__name__}: {exc}"}
+    record = {**record, "path": str(path), "built": built, "seconds": time.perf_counter() - t0}
+    return RetrievalGenerator(arrays, record)
+
+
+_LOADED: dict[tuple[int, str], RetrievalGenerator] = {}
+
+
+def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = None,
+                  progress: Progress | None = None) -> RetrievalGenerator:
+    """`load_retrieval`, once per process and cache file (what `generator="retrieval"` uses);
+    progress reports a build this call causes."""
+    n = _check_n(DEFAULT_N if n is None else n)
+    key = (n, str(cache_path(n, cache_dir).resolve()))
+    gen = _LOADED.get(key)
+    if gen is None:
+        gen = _LOADED[key] = load_retrieval(n, cache_dir, progress)
+    return gen
+
+
+# ---- the generator -------------------------------------------------------------------------
+
+def _per_row(value, rows: int, width: int | None, hi: int, name: str) -> np.ndarray:
+    """None / scalar (or (width,)) / per-row -> per-row int64, -1 free."""
+    shape = (rows,) if width is None else (rows, width)
+    if value is None:
+        return np.full(shape, -1, np.int64)
+    a = np.asarray(value)
+    if a.dtype.kind == "f" and np.all(a == np.round(a)):
+        a = a.astype(np.int64)
+    if a.dtype.kind not in "iu":
+        raise TypeError(f"{name} must hold integers, got dtype {a.dtype}")
+    a = a.astype(np.int64)
+    single = () if width is None else (width,)
+    if a.shape == single:
+        a = np.broadcast_to(a, shape)
+    elif a.shape != shape:
+        raise ValueError(f"{name} must have shape {single or 'scalar'} or {shape}, got {a.shape}")
+    if np.any((a < -1) | (a >= hi)):
+        raise ValueError(f"{name} values must be -1 (free) or in [0, {hi})")
+    return np.ascontiguousarray(a)
+
+
+class RetrievalGenerator:
+    """Nearest-neighbour generator over a database (module doc). `record`: its provenance.
+
+    Attributes (entry i is row i): ctrl (N, 128) float32 features, closed (N,) bool, type_idx
+    (N,) int64, tokens (N, 19) int64, joints (N, 8, 2) float32 canonical, crank (N, 2)
+    float64 crank vectors."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], record: dict | None = None):
+        self.ctrl = np.ascontiguousarray(arrays["ctrl"], np.float32).reshape(len(arrays["ctrl"]), -1)
+        self.closed = np.asarray(arrays["closed"], bool)
+        self.type_idx = np.asarray(arrays["type_idx"], np.int64)
+        self.tokens = np.asarray(arrays["tokens"], np.int64)
+        self.joints = np.asarray(arrays["joints"], np.float32)
+        self.crank = (self.joints[:, 1] - self.joints[:, 0]).astype(np.float64)
+        self.sqnorm = np.einsum("ij,ij->i", self.ctrl, self.ctrl)
+        self.record = dict(record or {})
+        key = np.where(self.closed, 0, tk.N_TYPES) + self.type_idx
+        if np.any(np.diff(key) < 0):
+            raise ValueError("database entries must be sorted by (closed, type)")
+        edges = np.searchsorted(key, np.arange(2 * tk.N_TYPES + 1))
+        self._slices = {}
+        for c, base in ((True, 0), (False, tk.N_TYPES)):
+            self._slices[(c, -1)] = (int(edges[base]), int(edges[base + tk.N_TYPES]))
+            for t in range(tk.N_TYPES):
+                self._slices[(c, t)] = (int(edges[base + t]), int(edges[base + t + 1]))
+
+    def __len__(self) -> int:
+        return len(self.closed)
+
+    def _slice(self, closed: bool, t: int) -> tuple[int, int]:
+        lo, hi = self._slices[(closed, t)]
+        if hi == lo and t >= 0:
+            lo, hi = self._slices[(not closed, t)]
+            if hi == lo:
+                raise ValueError(f"the retrieval database holds no {tk.TYPES[t]} entry")
+        if hi == lo:
+            raise ValueError(f"the retrieval database holds no {'closed' if closed else 'open'} entry")
+        return lo, hi
+
+    def _shortlists(self, queries: np.ndarray, keys: list, sizes: list):
+        """Per query: (entry indices, exact distances) of its sizes[q] nearest in its slice,
+        sorted by (distance, index)."""
+        out = [None] * len(queries)
+        by_slice: dict[tuple[int, int], list[int]] = {}
+        for q, key in enumerate(keys):
+            by_slice.setdefault(key, []).append(q)
+        for (lo, hi), qs in by_slice.items():
+            x, sq = self.ctrl[lo:hi], self.sqnorm[lo:hi]
+            for b in range(0, len(qs), QUERY_BLOCK):
+                block = qs[b:b + QUERY_BLOCK]
+                q32 = queries[block].astype(np.float32)
+                approx = sq[None, :] - 2.0 * (q32 @ x.T)  # |x - q|^2 - |q|^2
+                for r, q in enumerate(block):
+                    k = min(sizes[q], hi - lo)
+                    part = (np.argpartition(approx[r], k - 1)[:k] if k < hi - lo
+                            else np.arange(hi - lo))
+                    diff = x[part].astype(np.float64) - queries[q][None, :]
+                    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+                    order = np.lexsort((part, d))
+                    out[q] = (part[order] + lo, d[order])
+        return out
+
+    def neighbours(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 0.0,
+                   top_k: int | None = None, type_prefix=None, crank_prefix=None,
+                   seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The database entries `decode` returns: (index (R,) int64, feature distance (R,)
+        float64) per row; arguments as decode's (module doc), temperature 0 by default."""
+        if temperature < 0:
+            raise ValueError("temperature must be >= 0")
+        if top_k is not None and top_k < 0:
+            raise ValueError("top_k must be >= 0")
+        top_k = int(top_k or DEFAULT_TOP_K)
+        q = np.asarray(ctrl, dtype=np.float64)
+        if q.ndim == 2:
+            q = q[None]
+        if q.ndim != 3 or q.shape[1:] != (64, 2):
+            raise ValueError(f"ctrl must be (C, 64, 2), got {np.shape(ctrl)}")
+        n_curves = len(q)
+        q = q.reshape(n_curves, -1)
+        cl = np.broadcast_to(np.asarray(closed, dtype=bool), (n_curves,))
+        counts = np.broadcast_to(np.asarray(n, dtype=np.int64), (n_curves,))
+        if np.any(counts < 0):
+            raise ValueError("n must be >= 0")
+        n_rows = int(counts.sum())
+        tp = _per_row(type_prefix, n_rows, None, tk.N_TYPES, "type_prefix")
+        cp = _per_row(crank_prefix, n_rows, 2, tk.NB, "crank_prefix")
+        want = np.where(cp >= 0, tk.bin_centre(np.maximum(cp, 0)), np.nan)
+        starts = np.concatenate([[0], np.cumsum(counts)])
+
+        # one query per (curve, type prefix): its rows, slice and shortlist size
+        groups, queries, keys, sizes = [], [], [], []
+        for c in range(n_curves):
+            rows = np.arange(starts[c], starts[c + 1])
+            for t in dict.fromkeys(tp[rows].tolist()):
+                g_rows = rows[tp[rows] == t]
+                window = CRANK_POOL if np.any(cp[g_rows] >= 0) else top_k
+                groups.append((c, g_rows))
+                queries.append(q[c])
+                keys.append(self._slice(bool(cl[c]), int(t)))
+                sizes.append(len(g_rows) + window)
+        shortlists = self._shortlists(np.array(queries).reshape(len(queries), -1), keys, sizes)
+
+        rng = np.random.default_rng(seed) if temperature > 0 else None
+        index = np.zeros(n_rows, np.int64)
+        dist = np.zeros(n_rows)
+        row_group = {}
+        for g, (c, g_rows) in enumerate(groups):
+            for r in g_rows:
+                row_group[int(r)] = g
+        taken: dict[int, set] = {}
+        for r in range(n_rows):  # row order: deterministic
+            g = row_group[r]
+            c = groups[g][0]
+            idx, d = shortlists[g]
+            used = taken.setdefault(c, set())
+            free = np.array([i not in used for i in idx.tolist()], bool)
+            if not free.any():  # the slice ran out: entries repeat
+                used.clear()
+                free[:] = True
+            avail = np.flatnonzero(free)
+            crank_row = np.any(cp[r] >= 0)
+            if crank_row:
+                avail = avail[:CRANK_POOL]
+                given = cp[r] >= 0
+                e = np.sqrt(np.sum((self.crank[idx[avail]][:, given] - want[r][given]) ** 2, axis=1))
+                order = np.lexsort((avail, e))  # by crank distance, then curve distance
+                avail, cost = avail[order], e[order]
+            else:
+                cost = d[avail]
+            if rng is None:
+                pick = avail[0]
+            else:
+                avail, cost = avail[:top_k], cost[:top_k]
+                scale = temperature * max(float(cost[0]), _MIN_SCALE)
+                logit = -(cost - cost[0]) / scale
+                w = np.exp(logit)
+                pick = avail[rng.choice(len(avail), p=w / w.sum())]
+            used.add(int(idx[pick]))
+            index[r] = idx[pick]
+            dist[r] = d[pick]
+        return index, dist
+
+    def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 1.0,
+               top_k: int | None = None, type_prefix=None, crank_prefix=None,
+               seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`Generator.decode`'s contract by retrieval (module doc).
+
+        ctrl: (C, 64, 2) canonical control points; closed (C,); n per curve (int or (C,)).
+        Returns the stored tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical
+        joints (R, 8, 2) float64, NaN past each type's joint count.
+        """
+        index, _ = self.neighbours(ctrl, closed, n, temperature=temperature, top_k=top_k,
+                                   type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
+        return (self.tokens[index].copy(), self.type_idx[index].copy(),
+                self.joints[index].astype(np.float64))
