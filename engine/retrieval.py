@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 import zlib
 from collections.abc import Callable
@@ -68,6 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.atomic import atomic_open
 from engine.model import tokens as tk
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
@@ -144,17 +144,8 @@ def _record(n: int, arrays: dict[str, np.ndarray]) -> dict:
 
 def _save(path: Path, arrays: dict[str, np.ndarray], record: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, record=np.array(json.dumps(record)), **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_open(path, "wb") as fh:
+        np.savez(fh, record=np.array(json.dumps(record)), **arrays)
 
 
 def _load(path: Path, n: int) -> tuple[dict[str, np.ndarray], dict]:
@@ -218,27 +209,6 @@ def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = No
 
 
 # ---- the generator -------------------------------------------------------------------------
-
-def _per_row(value, rows: int, width: int | None, hi: int, name: str) -> np.ndarray:
-    """None / scalar (or (width,)) / per-row -> per-row int64, -1 free."""
-    shape = (rows,) if width is None else (rows, width)
-    if value is None:
-        return np.full(shape, -1, np.int64)
-    a = np.asarray(value)
-    if a.dtype.kind == "f" and np.all(a == np.round(a)):
-        a = a.astype(np.int64)
-    if a.dtype.kind not in "iu":
-        raise TypeError(f"{name} must hold integers, got dtype {a.dtype}")
-    a = a.astype(np.int64)
-    single = () if width is None else (width,)
-    if a.shape == single:
-        a = np.broadcast_to(a, shape)
-    elif a.shape != shape:
-        raise ValueError(f"{name} must have shape {single or 'scalar'} or {shape}, got {a.shape}")
-    if np.any((a < -1) | (a >= hi)):
-        raise ValueError(f"{name} values must be -1 (free) or in [0, {hi})")
-    return np.ascontiguousarray(a)
-
 
 class RetrievalGenerator:
     """Nearest-neighbour generator over a database (module doc). `record`: its provenance.
@@ -324,8 +294,7 @@ class RetrievalGenerator:
         if np.any(counts < 0):
             raise ValueError("n must be >= 0")
         n_rows = int(counts.sum())
-        tp = _per_row(type_prefix, n_rows, None, tk.N_TYPES, "type_prefix")
-        cp = _per_row(crank_prefix, n_rows, 2, tk.NB, "crank_prefix")
+        tp, cp = tk.per_row_prefixes(n_rows, type_prefix, crank_prefix)
         want = np.where(cp >= 0, tk.bin_centre(np.maximum(cp, 0)), np.nan)
         starts = np.concatenate([[0], np.cumsum(counts)])
 

@@ -16,48 +16,25 @@ decoder, the remaining tokens sampled conditioned on them.
 
 from __future__ import annotations
 
-
 # Before torch loads (see engine/model/network.py): idle OpenMP threads sleep instead of spin.
-
 import numpy as np
 import torch
 
-from engine.model.tokens import BOS, EOS, N_JOINTS, N_TYPES, NB, PAD, SEQ_LEN, VOCAB
+from engine.model.tokens import (
+    BOS,
+    EOS,
+    N_JOINTS,
+    PAD,
+    SEQ_LEN,
+    VOCAB,
+    per_row_prefixes,
+)
 from engine.model.tokens import COORD_OFFSET as COORD0
 from engine.model.tokens import TYPE_OFFSET as TYPE0
 
 assert (PAD, BOS, EOS, TYPE0, COORD0, VOCAB, SEQ_LEN) == (0, 1, 2, 3, 27, 283, 19)
 
 __all__ = ["N_JOINTS", "generate_tokens", "per_row_prefixes"]
-
-
-def _per_row(value, n_total: int, width: int | None, hi: int, name: str) -> np.ndarray:
-    """None / scalar (or (width,) vector) / per-row array -> per-row int64, -1 = free."""
-    shape = (n_total,) if width is None else (n_total, width)
-    if value is None:
-        return np.full(shape, -1, dtype=np.int64)
-    a = np.asarray(value)
-    if a.dtype.kind not in "iu":
-        if a.dtype.kind == "f" and np.all(a == np.round(a)):
-            a = a.astype(np.int64)
-        else:
-            raise TypeError(f"{name} must hold integers, got dtype {a.dtype}")
-    a = a.astype(np.int64)
-    single = () if width is None else (width,)
-    if a.shape == single:
-        a = np.broadcast_to(a, shape)
-    elif a.shape != shape:
-        raise ValueError(f"{name} must have shape {single or 'scalar'} or {shape}, got {a.shape}")
-    if np.any((a < -1) | (a >= hi)):
-        raise ValueError(f"{name} values must be -1 (free) or in [0, {hi})")
-    return np.ascontiguousarray(a)
-
-
-def per_row_prefixes(n_total: int, type_prefix=None, crank_prefix=None):
-    """Normalize prefixes to arrays: type (n_total,) and crank (n_total, 2), -1 = free."""
-    t = _per_row(type_prefix, n_total, None, N_TYPES, "type_prefix")
-    c = _per_row(crank_prefix, n_total, 2, NB, "crank_prefix")
-    return t, c
 
 
 def _choose(logits: torch.Tensor, temperature: float, top_k: int | None,
