@@ -62,7 +62,187 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--val-every", type=int, default=1000)
     tr.add_argument("--ckpt-every", type=int, default=250)
     tr.add_argument("--no-resume", action="store_true", help="start over even if ckpt.pt exists")
+    _add_tui_parser(sub)
+    _add_evaluate_parser(sub)
     return parser
+
+
+def _add_tui_parser(sub) -> None:
+    """`smoothsynth tui [CURVE]` (also `smoothsynth [CURVE]`): the Textual app."""
+    tui = sub.add_parser("tui", help="explore a curve's candidates in the terminal (the default)")
+    tui.add_argument("curve", nargs="?", default=None,
+                     help="target curve file (default: sample_curves/fourbar_crank_rocker.csv)")
+    tui.add_argument("--strategy", choices=("affine", "crank", "combined", "dense"), default="combined",
+                     help="sampling grid (default combined; `s` cycles it)")
+    weight = tui.add_mutually_exclusive_group()
+    weight.add_argument("--preset", choices=("curve", "balanced", "smooth"), default=None,
+                        help="selection weights (default balanced; keys 1 2 3)")
+    weight.add_argument("--weight", type=float, default=None, metavar="W_C", help="w_c in [0, 1]")
+    tui.add_argument("--alpha", type=float, default=0.5, help="L_smooth's CV_s weight in [0, 1]")
+    tui.add_argument("--generator", choices=("model", "retrieval"), default="model",
+                     help="the generator to start with (`g` cycles them)")
+    tui.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    tui.add_argument("--model", metavar="PATH", default=None,
+                     help="model weights (default engine/data/generator.pt)")
+    tui.add_argument("--no-mouse", action="store_true", help="do not capture the mouse")
+
+
+def _tui(args) -> int:
+    import math
+    import os
+
+    import engine
+
+    for name, value in (("--weight", args.weight), ("--alpha", args.alpha)):
+        if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            print(f"smoothsynth: {name} must lie in [0, 1], got {value:g}", file=sys.stderr)
+            return ExitCode.USAGE
+    from tui.app import SAMPLE_CURVE, SmoothSynthApp
+
+    curve = args.curve or SAMPLE_CURVE
+    try:
+        engine.load_curve(curve)
+    except engine.CurveError as exc:
+        print(f"smoothsynth: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    model = args.model or os.environ.get("SMOOTHSYNTH_MODEL")  # the env var: for tests
+    app = SmoothSynthApp(curve, strategy=args.strategy, preset=args.preset, weight=args.weight,
+                         alpha=args.alpha, generator=args.generator, model=model, seed=args.seed)
+    app.run(mouse=not args.no_mouse)
+    return int(app.return_code or 0)
+
+
+def _add_evaluate_parser(sub) -> None:
+    """`smoothsynth evaluate`: the aggregate study of the paper's Table 1 (engine.study)."""
+    ev = sub.add_parser("evaluate", help="the aggregate study on the validation set (paper Table 1)")
+    ev.add_argument("--samples", type=int, default=500, help="validation samples 0..N-1 (default 500)")
+    ev.add_argument("--strategies", default="affine,crank,combined",
+                    help="comma-separated, of affine, crank, combined (default all three; one "
+                         "combined pool per sample, the others are its subsets)")
+    ev.add_argument("--generator", choices=("model", "retrieval"), default="model", help="candidate generator")
+    ev.add_argument("--model", metavar="PATH", help="model weights (default engine/data/generator.pt)")
+    ev.add_argument("--alpha", type=float, default=0.5, help="L_smooth = alpha CV_s + (1 - alpha) J_hat")
+    ev.add_argument("--seed", type=int, default=0, help="sample i's pool uses seed + i (default 0)")
+    ev.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPUs)")
+    ev.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster (pip install 'smoothsynth[dist]')")
+    ev.add_argument("--out", metavar="DIR", default="evaluation",
+                    help="output folder; a stopped run resumes there (default ./evaluation)")
+    ev.add_argument("--dtw", choices=("plain", "invariant"), default="plain",
+                    help="DTW definition (default plain: the paper's)")
+    ev.add_argument("--figures", type=int, metavar="SAMPLE_ID",
+                    help="only draw the figures of this sample (objective space, speed profiles)")
+
+
+def _evaluate(args) -> int:
+    import math
+
+    def fail(message) -> int:
+        print(f"smoothsynth: {' '.join(str(message).split())}", file=sys.stderr)
+        return ExitCode.USAGE
+
+    if not (math.isfinite(args.alpha) and 0.0 <= args.alpha <= 1.0):
+        return fail(f"--alpha must lie in [0, 1], got {args.alpha:g}")
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    from engine.pipeline import GENERATORS
+
+    if args.generator not in GENERATORS:
+        return fail(f"--generator {args.generator} is not available yet; choose one of: {', '.join(GENERATORS)}")
+    settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
+                "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
+    try:
+        from engine.pipeline import get_generator
+
+        if args.generator == "model":
+            get_generator(args.model)  # a missing or broken file: one line, before any work
+    except FileNotFoundError as exc:
+        return fail(exc)
+    except Exception as exc:  # torch/pickle errors of any kind
+        return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
+                    f"({type(exc).__name__}: {str(exc).split('. ')[0][:120]})")
+    from rich.console import Console
+
+    console = Console()
+    if not console.is_terminal:  # a log or a pipe: room for the table
+        console.width = max(console.width, 120)
+    if args.figures is not None:
+        from engine.study_figures import make_figures
+
+        try:
+            fig = make_figures(args.out, args.figures, **settings)
+        except ValueError as exc:
+            return fail(exc)
+        print(fig["text"])
+        if fig["png"]:
+            console.print(f"PNG figures skipped: {fig['png']}", markup=False, soft_wrap=True)
+        console.print("wrote " + ", ".join(str(p) for p in fig["files"]), markup=False, soft_wrap=True)
+        return ExitCode.OK
+
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    from engine.study import run_study
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[info]}"), console=console) as bar:
+        task = bar.add_task("evaluate", total=args.samples, info="starting")
+
+        def show(done, total, rate, eta) -> None:
+            left = "" if eta is None else f", {int(eta) // 60}:{int(eta) % 60:02d} left"
+            bar.update(task, completed=done, total=total, info=f"{rate:.0f} candidates/s{left}")
+
+        try:
+            res = run_study(args.out, samples=args.samples, workers=args.workers,
+                            scheduler=args.scheduler, progress=show, **settings)
+        except (ValueError, ImportError) as exc:
+            bar.stop()
+            return fail(exc)
+        except OSError as exc:  # e.g. a scheduler that does not answer, an unwritable folder
+            bar.stop()
+            return fail(f"{args.scheduler or args.out}: {exc}")
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"smoothsynth: interrupted; finished samples are in {args.out}/results.jsonl, "
+                  "run the same command again to resume", file=sys.stderr)
+            return ExitCode.FAILURE
+    _print_study(console, res)
+    return ExitCode.OK
+
+
+def _print_study(console, res) -> None:
+    from rich import box
+    from rich.table import Table
+
+    from engine.study_report import CONDITION_LABELS, format_headline
+
+    def f(x, nd):
+        return "-" if x is None else f"{x:.{nd}f}"
+
+    run = res.run
+    table = Table(title=f"Median DTW ({run['settings']['dtw_mode']}) and L_smooth [IQR], "
+                        f"N = {len(res.records)} (paper Table 1: N = 500)", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    for col in ("strategy", "condition", "DTW [IQR]", "L_smooth [IQR]", "paper", "paper"):
+        table.add_column(col, justify="left" if col in ("strategy", "condition") else "right", no_wrap=True)
+    labels = {**CONDITION_LABELS, "random_mean": "E(random)"}
+    last = None
+    for r in res.table:
+        table.add_row(r["strategy"] if r["strategy"] != last else "", labels[r["condition"]],
+                      f"{f(r['dtw_median'], 3)} [{f(r['dtw_q25'], 2)}, {f(r['dtw_q75'], 2)}]",
+                      f"{f(r['l_smooth_median'], 3)} [{f(r['l_smooth_q25'], 3)}, {f(r['l_smooth_q75'], 3)}]",
+                      f(r["paper_dtw_median"], 3), f(r["paper_l_smooth_median"], 3))
+        last = r["strategy"]
+    console.print(table)
+    for h in res.headlines:
+        style = "green" if h["meets"] else "red" if h["meets"] is False else None
+        console.print(format_headline(h), style=style, markup=False, highlight=False, soft_wrap=True)
+    rate = run["candidates_per_s"]
+    console.print(f"{run['samples_computed']} samples computed, {run['samples_resumed']} resumed; "
+                  f"{run['candidates_evaluated']} candidates evaluated"
+                  + (f", {rate:.0f} candidates/s" if rate else "") + f"; {run['wall_s']:.1f} s ({run['settings']['backend']})",
+                  soft_wrap=True)
+    if run["errors"]:
+        console.print(f"{len(run['errors'])} samples failed: see {res.files['run']}", style="yellow")
+    console.print("wrote " + ", ".join(str(res.files[k]) for k in ("table_md", "table_csv", "samples", "run")),
+                  markup=False, soft_wrap=True)
 
 
 def _train(args) -> int:
@@ -289,11 +469,19 @@ def _select(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    if not argv or (argv[0] not in commands and argv[0] not in ("-h", "--help")):
+        argv = ["tui", *argv]  # `smoothsynth` and `smoothsynth CURVE` open the TUI
     args = parser.parse_args(argv)
+    if args.command == "tui":
+        return int(_tui(args))
     if args.command == "simulate":
         return int(_simulate(args))
     if args.command == "select":
         return int(_select(args))
+    if args.command == "evaluate":
+        return int(_evaluate(args))
     if args.command == "train":
         return int(_train(args))
     parser.print_help()

@@ -1,0 +1,82 @@
+"""Where the study's samples run (`engine.study.run_study`): in this process, in a local
+process pool, or on a Dask cluster (`engine.study_dask`).
+
+Workers are spawned (not forked: torch's thread pools do not survive a fork); each one
+unpickles the generator ONCE in its initializer (`_init_worker`) and runs torch and numba on
+one thread, as the in-process backend does, so every backend computes the same numbers.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+
+from engine.study import compute_sample, target_of
+
+_WORKER: dict = {}  # the worker process's generator, set once by _init_worker
+
+
+def _set_threads() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        pass
+
+
+def _init_worker(gen_bytes: bytes) -> None:
+    """Process-pool initializer / Dask plugin setup: one thread, the generator unpickled once."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    _set_threads()
+    _WORKER["gen"] = pickle.loads(gen_bytes)
+
+
+def _pool_task(i, curve, params):
+    return compute_sample(i, curve, params, _WORKER["gen"])
+
+
+def execute(backend, todo, vs, params, gen, workers, scheduler, report) -> str | None:
+    """Compute the samples `todo`, calling report(record) for each as it finishes (in the
+    order they finish); returns the Dask scheduler's address (None for local backends)."""
+    if backend == "in-process":
+        import torch
+
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)  # the workers' setting: the same numbers everywhere
+        try:
+            for i in todo:
+                report(compute_sample(i, target_of(vs, i), params, gen))
+        finally:
+            torch.set_num_threads(before)
+        return None
+    gen_bytes = pickle.dumps(gen, protocol=pickle.HIGHEST_PROTOCOL)
+    if backend == "process pool":
+        import multiprocessing as mp
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        n = min(workers, len(todo))
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                 initargs=(gen_bytes,)) as ex:
+            pending, queue = set(), list(todo)
+            try:
+                while queue or pending:
+                    while queue and len(pending) < 2 * n:
+                        i = queue.pop(0)
+                        pending.add(ex.submit(_pool_task, i, target_of(vs, i), params))
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in sorted(finished, key=lambda f: f.result()["sample"]):
+                        report(f.result())
+            except BaseException:
+                for f in pending:
+                    f.cancel()
+                raise
+        return None
+    try:
+        from engine import study_dask
+    except ImportError as exc:
+        raise ImportError("--scheduler needs dask.distributed: pip install 'smoothsynth[dist]'") from exc
+    return study_dask.execute(scheduler, todo, vs, params, gen_bytes, report)
