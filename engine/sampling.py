@@ -115,3 +115,14 @@ def grid(strategy: str) -> tuple[GridPoint, ...]:
         return GRIDS[strategy]
     except (KeyError, TypeError):
         raise ValueError(f"unknown strategy {strategy!r}; choose one of: {', '.join(STRATEGIES)}") from None
+
+
+def describe(params) -> str:
+    """A grid point in a few characters: R<rotation deg> (tx,ty) for affine, r<radius>@<deg>
+    for a crank prefix (both for a dense point)."""
+    parts = []
+    if "rotation_deg" in params:
+        parts.append(f"R{params['rotation_deg']:g} ({params['tx']:g},{params['ty']:g})")
+    if "crank_r" in params:
+        parts.append(f"r{params['crank_r']:g}@{params['crank_theta_deg']:g}")
+    return " ".join(parts)

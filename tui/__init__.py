@@ -1,1 +1,1 @@
-"""smoothsynth's user interfaces: the console script (`tui.cli`) and, later, the Textual app."""
+"""smoothsynth's user interfaces: the console script (`tui.cli`) and the Textual app (`tui.app`)."""

@@ -316,17 +316,6 @@ def _simulate(args) -> int:
     return ExitCode.OK
 
 
-def _fmt_params(params) -> str:
-    """A grid point in a few characters: R<rotation deg> (tx,ty) for affine, r<radius>@<deg>
-    for a crank prefix."""
-    parts = []
-    if "rotation_deg" in params:
-        parts.append(f"R{params['rotation_deg']:g} ({params['tx']:g},{params['ty']:g})")
-    if "crank_r" in params:
-        parts.append(f"r{params['crank_r']:g}@{params['crank_theta_deg']:g}")
-    return " ".join(parts)
-
-
 def _retrieval_generator():
     """`engine.retrieval.get_retrieval`, with a rich progress bar on stderr while its database
     is built (first use only; a cached database loads silently)."""
@@ -367,6 +356,7 @@ def _select(args) -> int:
     from engine.atomic import atomic_open
     from engine.pipeline import check_mech_type, get_generator, synthesize
     from engine.pool import CSV_COLUMNS
+    from engine.sampling import describe
 
     def fail(message) -> int:
         text = " ".join(str(message).split())
@@ -452,12 +442,12 @@ def _select(args) -> int:
     for i in pool.pareto_indices:
         c = pool.candidates[i]
         table.add_row("*" if c.selected else "", str(c.id), *((c.strategy,) if mixed else ()),
-                      _fmt_params(c.params), c.mech_type, f"{c.dtw:.3f}", f"{c.l_smooth:.4f}",
+                      describe(c.params), c.mech_type, f"{c.dtw:.3f}", f"{c.l_smooth:.4f}",
                       f"{c.score:.4f}", style="bold" if c.selected else None)
     console = Console(stderr="-" in (args.csv, args.json))
     console.print(table)
     c = pool.selected
-    console.print(f"selected: id {c.id} ({c.strategy} {_fmt_params(c.params)}) {engine.format_dsl(c.mechanism)}")
+    console.print(f"selected: id {c.id} ({c.strategy} {describe(c.params)}) {engine.format_dsl(c.mechanism)}")
     if pool.refinement is not None:
         r = pool.refinement
         b, a = r["before"], r["after"]

@@ -1,0 +1,54 @@
+"""Messages the engine worker posts to the app (thread-safe `post_message`).
+
+Every message carries the `run_id` of the run that produced it; the app drops those of a
+stale run (one that was cancelled or superseded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from textual.message import Message
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """What one engine run was asked for: the curve file, strategy, generator name, seed."""
+
+    curve: Path
+    strategy: str
+    generator: str
+    seed: int | None
+
+
+class RunProgress(Message):
+    """A stage of a run ('loading generator', 'sampling 112 candidates'); coalesced."""
+
+    def __init__(self, run_id: int, text: str) -> None:
+        super().__init__()
+        self.run_id = run_id
+        self.text = text
+
+    def can_replace(self, message: Message) -> bool:
+        return isinstance(message, RunProgress)
+
+
+class PoolReady(Message):
+    """A run finished: its synthesized `pool`, its `points` (the curve) and `settings`."""
+
+    def __init__(self, run_id: int, pool, points, settings: RunSettings) -> None:
+        super().__init__()
+        self.run_id = run_id
+        self.pool = pool
+        self.points = points
+        self.settings = settings
+
+
+class RefineReady(Message):
+    """A refinement finished: the engine's refinement `report` (engine.pipeline._refine)."""
+
+    def __init__(self, run_id: int, report) -> None:
+        super().__init__()
+        self.run_id = run_id
+        self.report = report
