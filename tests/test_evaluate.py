@@ -16,7 +16,6 @@ import pytest
 import torch
 
 from engine.model.generator import Generator
-from engine.model.network import MechTransformer, ModelConfig
 from engine.pipeline import GENERATORS, synthesize
 from engine.selection import minmax
 from engine.study import (
@@ -32,20 +31,17 @@ from engine.study import (
 from engine.study_report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines
 from tui.cli import main
 
-TINY = ModelConfig(d_model=32, n_heads=2, n_enc=1, n_dec=2, d_ff=64)
+from tiny import TINY, tiny_model
+
 N = 3
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
-def _tiny_model(seed=0) -> MechTransformer:
-    torch.manual_seed(seed)
-    return MechTransformer(TINY).eval()
-
 
 @pytest.fixture(scope="module")
 def gen():
-    return Generator(_tiny_model())
+    return Generator(tiny_model())
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +163,7 @@ def test_resume_skips_done_samples(study, gen, valset, tmp_path):
     with pytest.raises(StudyMismatch, match="alpha"):
         run_study(tmp_path, samples=N, generator=gen, workers=1, valset=valset, alpha=0.4)
     with pytest.raises(StudyMismatch, match="generator_digest"):
-        run_study(tmp_path, samples=N, generator=Generator(_tiny_model(1)), workers=1, valset=valset)
+        run_study(tmp_path, samples=N, generator=Generator(tiny_model(1)), workers=1, valset=valset)
 
 
 def test_workers_give_identical_results(study, gen, valset, tmp_path):
@@ -227,7 +223,7 @@ def test_headlines_against_the_paper():
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    torch.save({"config": TINY.to_dict(), "state_dict": _tiny_model().state_dict()}, path)
+    torch.save({"config": TINY.to_dict(), "state_dict": tiny_model().state_dict()}, path)
     return path
 
 

@@ -22,34 +22,30 @@ import torch
 import engine
 from engine import sampling
 from engine.model.generator import Generator, prepare_curve
-from engine.model.network import MechTransformer, ModelConfig
 from engine.pipeline import _decode_grid, get_generator, synthesize
 from engine.pool import CSV_COLUMNS
 from tui.cli import main
 
+from tiny import TINY, tiny_model
+
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED_CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
 OPEN_CURVE = ROOT / "sample_curves" / "open_arc_mm.csv"
-TINY = ModelConfig(d_model=32, n_heads=2, n_enc=1, n_dec=2, d_ff=64)
 
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
-def _tiny_model(seed=0) -> MechTransformer:
-    torch.manual_seed(seed)
-    return MechTransformer(TINY).eval()
-
 
 @pytest.fixture(scope="module")
 def gen():
-    return Generator(_tiny_model())
+    return Generator(tiny_model())
 
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    torch.save({"config": TINY.to_dict(), "state_dict": _tiny_model().state_dict()}, path)
+    torch.save({"config": TINY.to_dict(), "state_dict": tiny_model().state_dict()}, path)
     return path
 
 
@@ -132,7 +128,7 @@ class _Corrupting(Generator):
 
 
 def test_dropped_rows_are_counted(curve):
-    p = synthesize(curve, strategy="affine", generator=_Corrupting(_tiny_model()), seed=0)
+    p = synthesize(curve, strategy="affine", generator=_Corrupting(tiny_model()), seed=0)
     assert p.dropped["invalid joints"] >= 3
     assert not {0, 1, 2} & {c.id for c in p.candidates}
     assert len(p.candidates) + sum(p.dropped.values()) == 56

@@ -19,12 +19,10 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 from textual.widgets import Footer, Input
 
 import engine
 from engine.model.generator import Generator
-from engine.model.network import MechTransformer, ModelConfig
 from engine.pool import CSV_COLUMNS
 from tui.app import STRATEGIES, SmoothSynthApp, with_pick
 from tui.messages import PoolReady, RunProgress
@@ -38,18 +36,18 @@ from tui.widgets.pareto_plot import ParetoPlot
 from tui.widgets.path_view import PathView
 from tui.widgets.speed_profiles import SpeedProfiles
 
+from tiny import tiny_model
+
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
 OPEN_CURVE = ROOT / "sample_curves" / "open_arc_mm.csv"
-TINY = ModelConfig(d_model=32, n_heads=2, n_enc=1, n_dec=2, d_ff=64)
 TIMEOUT = 120.0  # seconds a run may take on a busy machine
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _tiny(seed: int) -> Generator:
-    torch.manual_seed(seed)
-    return Generator(MechTransformer(TINY).eval())
+    return Generator(tiny_model(seed))
 
 
 GEN = _tiny(0)
