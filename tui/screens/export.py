@@ -10,9 +10,9 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Vertical
 from textual.screen import ModalScreen
-from textual.widgets import Footer, Input, Label, Static
+from textual.widgets import Footer, Input, Label
 
-from tui.screens.open import PathInput, PathSuggester
+from tui.screens.open import PathDialog
 
 
 class ConfirmScreen(ModalScreen[bool]):
@@ -34,46 +34,39 @@ class ConfirmScreen(ModalScreen[bool]):
         yield Footer(compact=True)
 
 
-class ExportScreen(ModalScreen[Path | None]):
+class ExportScreen(PathDialog):
     """Dismisses with the path to write (confirmed if it exists), or None."""
 
-    BINDINGS: ClassVar[list[BindingType]] = [Binding("escape", "dismiss(None)", "cancel", key_display="esc")]
+    NAME, TITLE = "export", "export CSV"
+    PROMPT = "Export every candidate (the README's CSV columns) to:"
+    HINT = "enter: write   escape: cancel"
 
     def __init__(self, default: Path) -> None:
         super().__init__()
         self.default = Path(default)
 
-    def compose(self) -> ComposeResult:
-        with Vertical(id="export", classes="dialog"):
-            yield Label("Export every candidate (the README's CSV columns) to:")
-            yield PathInput(value=str(self.default), suggester=PathSuggester(), id="export-path")
-            yield Label("enter: write   escape: cancel", classes="hint")
-            yield Static("", id="export-error", classes="error")
-        yield Footer(compact=True)
-
-    def on_mount(self) -> None:
-        self.query_one("#export").border_title = "export CSV"
+    def initial(self) -> str:
+        return str(self.default)
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
         text = event.value.strip()
-        error = self.query_one("#export-error", Static)
         if not text:
-            error.update("enter a file name")
+            self.show_error("enter a file name")
             return
         path = Path(os.path.expanduser(text))
         if path.is_dir():
-            error.update(f"{path}: is a folder")
+            self.show_error(f"{path}: is a folder")
             return
         if not path.resolve().parent.is_dir():
-            error.update(f"{path.parent}: no such folder")
+            self.show_error(f"{path.parent}: no such folder")
             return
         if path.exists():
             def confirmed(yes: bool | None) -> None:
                 if yes:
                     self.dismiss(path)
                 else:
-                    error.update(f"{path} exists: not overwritten")
+                    self.show_error(f"{path} exists: not overwritten")
 
             self.app.push_screen(ConfirmScreen(f"{path} exists. Overwrite it?"), confirmed)
             return

@@ -60,31 +60,52 @@ class PathInput(Input):
             self.cursor_position = len(self.value)
 
 
-class OpenScreen(ModalScreen[Path | None]):
-    """Dismisses with the chosen file, or None (escape)."""
+class PathDialog(ModalScreen[Path | None]):
+    """A modal path prompt: a question, a completing path input, a hint and an error line.
+
+    Subclasses set NAME (widget ids `NAME`, `NAME-path`, `NAME-error`), TITLE, PROMPT, HINT and
+    `initial()`, and handle `on_input_submitted`; the screen dismisses with a Path or None.
+    """
 
     BINDINGS: ClassVar[list[BindingType]] = [Binding("escape", "dismiss(None)", "cancel", key_display="esc")]
+    NAME = TITLE = PROMPT = HINT = ""
+
+    def initial(self) -> str:
+        return ""
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id=self.NAME, classes="dialog"):
+            yield Label(self.PROMPT)
+            yield PathInput(value=self.initial(), suggester=PathSuggester(), id=f"{self.NAME}-path")
+            yield Label(self.HINT, classes="hint")
+            yield Static("", id=f"{self.NAME}-error", classes="error")
+        yield Footer(compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one(f"#{self.NAME}").border_title = self.TITLE
+
+    def show_error(self, text: str) -> None:
+        self.query_one(f"#{self.NAME}-error", Static).update(text)
+
+
+class OpenScreen(PathDialog):
+    """Dismisses with the chosen file, or None (escape)."""
+
+    NAME, TITLE = "open", "open curve"
+    PROMPT = "Curve file (CSV, TSV, JSON, NPY or SVG), user units:"
+    HINT = "tab / right: complete   enter: open   escape: cancel"
 
     def __init__(self, current: Path) -> None:
         super().__init__()
         self.current = Path(current)
 
-    def compose(self) -> ComposeResult:
-        with Vertical(id="open", classes="dialog"):
-            yield Label("Curve file (CSV, TSV, JSON, NPY or SVG), user units:")
-            start = str(self.current.parent) + os.sep if self.current.parent.is_dir() else ""
-            yield PathInput(value=start, suggester=PathSuggester(), id="open-path")
-            yield Label("tab / right: complete   enter: open   escape: cancel", classes="hint")
-            yield Static("", id="open-error", classes="error")
-        yield Footer(compact=True)
-
-    def on_mount(self) -> None:
-        self.query_one("#open").border_title = "open curve"
+    def initial(self) -> str:
+        return str(self.current.parent) + os.sep if self.current.parent.is_dir() else ""
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
         path = Path(os.path.expanduser(event.value.strip()))
         if not path.is_file():
-            self.query_one("#open-error", Static).update(f"{path}: no such file")
+            self.show_error(f"{path}: no such file")
             return
         self.dismiss(path)
