@@ -7,8 +7,9 @@
    `Generator.decode` call: an affine point decodes the transformed control points
    ``affine.apply(ctrl)`` (one row), a crank point the original control points with its crank
    prefix (`crank_bins`), a dense point both; `mech_type` fixes the type prefix of every row.
-   Sampling: temperature 1.0, no top-k by default, seeded by `seed` (a private torch
-   generator: a seeded run is reproducible bit for bit).
+   Sampling: the generator's default setting unless temperature / top_k are given (the
+   model's is tuned on the tuning split: `engine.model.generator.SAMPLING`), seeded by `seed`
+   (a private torch generator: a seeded run is reproducible bit for bit).
 3. Every row is mapped back to user units (`to_user`; the affine inverse first for affine
    rows). Rows with invalid joints are dropped ('invalid joints').
 4. The valid ones are simulated, grouped by type (`engine.simulate_batch`, `steps` poses per
@@ -191,7 +192,7 @@ def _freeze(a: np.ndarray) -> np.ndarray:
 def synthesize(curve, *, strategy: str = "combined", generator="model", preset: str | None = "balanced",
                weights: float | Weights | None = None, alpha: float = 0.5, mech_type: str | None = None,
                refine: bool = False, seed: int | None = 0, dtw_mode: str | None = None,
-               temperature: float = 1.0, top_k: int | None = None, steps: int = 360) -> Pool:
+               temperature: float | None = None, top_k: int | None = None, steps: int = 360) -> Pool:
     """A scored, selected candidate pool for `curve` (module doc).
 
     curve: (m, 2) points in user units, or a curve file path (`engine.load_curve`).
@@ -201,7 +202,8 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     (weights = w_c, or a Weights, overrides the preset). alpha: L_smooth's CV_s weight.
     mech_type: fix every candidate's type. refine: refine the selected candidate. seed: the
     sampling seed (None: torch's global RNG, not reproducible). dtw_mode: 'plain',
-    'invariant' or None (invariant for a closed target). temperature, top_k: sampling.
+    'invariant' or None (invariant for a closed target). temperature, top_k: sampling (None:
+    the generator's default; top_k 0: no top-k cut).
     steps: poses per crank revolution of the simulation.
     Raises ValueError (CurveError for a bad curve file) on bad arguments before generating, and
     FileNotFoundError when generator='model' and no weights file exists.

@@ -351,15 +351,16 @@ class RetrievalGenerator:
             dist[r] = d[pick]
         return index, dist
 
-    def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 1.0,
+    def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float | None = None,
                top_k: int | None = None, type_prefix=None, crank_prefix=None,
                seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`Generator.decode`'s contract by retrieval (module doc).
+        """`Generator.decode`'s contract by retrieval (module doc); temperature None: 1.0.
 
         ctrl: (C, 64, 2) canonical control points; closed (C,); n per curve (int or (C,)).
         Returns the stored tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical
         joints (R, 8, 2) float64, NaN past each type's joint count.
         """
+        temperature = 1.0 if temperature is None else temperature
         index, _ = self.neighbours(ctrl, closed, n, temperature=temperature, top_k=top_k,
                                    type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
         return (self.tokens[index].copy(), self.type_idx[index].copy(),

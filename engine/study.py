@@ -286,6 +286,7 @@ def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, gener
 
     params = {"seed": seed, "alpha": alpha, "dtw_mode": dtw_mode, "steps": int(steps)}
     key = {**params, "generator": label, "generator_digest": _generator_digest(gen),
+           "sampling": getattr(gen, "sampling", None),
            "valset_digest": _valset_digest(vs)}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

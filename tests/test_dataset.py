@@ -343,3 +343,17 @@ def test_valset_unseen_in_training(valset):
 
 def test_valset_keys_in_order():
     assert KEYS[0] == "types" and len(set(KEYS)) == len(KEYS)
+
+
+def test_tuning_split_is_disjoint_from_validation_and_training(valset):
+    """The tuning split (sampling settings are chosen on it) shares no sample with the
+    validation set or the first training chunks, and is drawn from its own seed space."""
+    from engine.model.make_valset import build
+
+    tune = build("tune", 48)
+    assert len(tune["curve"]) == 48 and len(set(tune["type_idx"].tolist())) == 24
+    keys = _keys(tune["tokens"], tune["ctrl"])
+    assert not keys & _keys(valset["tokens"], valset["ctrl"])
+    for chunk in itertools.islice(dataset.stream(0, 512), 1):
+        assert not keys & _keys(chunk.tokens, chunk.ctrl)
+    assert len({dataset.TRAIN_KEY, dataset.VALSET_KEY, dataset.TUNE_KEY}) == 3

@@ -88,3 +88,22 @@ def test_quality_figures_on_two_curves(gen):
     r = evaluate(gen, load_valset(), n_curves=2, samples=4)
     assert r["n_curves"] == 2 and 0 <= r["valid_rate"] <= 1 and 0 <= r["crank_hit_rate"] <= 1
     assert r["best56_median_dtw"] <= r["greedy_median_dtw"] or not np.isfinite(r["greedy_median_dtw"])
+
+
+def test_sampling_args_defaults_and_no_cut():
+    from engine.model.generator import SAMPLING, sampling_args
+
+    assert sampling_args(None, None) == (SAMPLING["temperature"], SAMPLING["top_k"])
+    assert sampling_args(0.7, 0) == (0.7, None)
+    assert sampling_args(0.0, 5) == (0.0, 5)
+
+
+def test_tune_scores_settings_on_the_tuning_split(gen):
+    from engine.model.tune import tune
+
+    rec = tune(gen, 2, settings=((1.0, 0), (0.5, 4)))
+    assert [(r["temperature"], r["top_k"]) for r in rec["results"]] == [(1.0, 0), (0.5, 4)]
+    assert rec["best"] in ({"temperature": 1.0, "top_k": None}, {"temperature": 0.5, "top_k": 4})
+    for r in rec["results"]:
+        assert set(r["median"]) == {"best56", "curve", "curve_l", "balanced_dtw", "balanced_l"}
+        assert r["median"]["best56"] >= 0

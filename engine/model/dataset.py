@@ -81,7 +81,8 @@ CLOSED_MIN = 0.3  # closed fraction window per type and chunk: [0.3, 0.7]
 MAX_BATCH = 1024  # candidates per simulator call (bounds memory: 1024 x 46 KB of poses)
 
 PRIOR_WEIGHT = 200  # candidates' worth of trust in ACCEPTANCE
-TRAIN_KEY, VALSET_KEY = 0, 1  # first spawn_key element of the training / validation seeds
+# first spawn_key element of the training / validation / tuning-split seeds (disjoint streams)
+TRAIN_KEY, VALSET_KEY, TUNE_KEY = 0, 1, 2
 
 REASONS = ("coincident", "link_ratio", "coarse_motion", "coarse_range", "motion", "nonfinite",
            "small", "range", "ambiguous", "balance")

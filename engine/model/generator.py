@@ -59,6 +59,19 @@ def crank_bins(r: float, theta: float) -> np.ndarray:
     return tk.to_bin(np.array([r * np.cos(theta), r * np.sin(theta)]))
 
 
+# The model's default sampling setting, chosen on the tuning split (never the validation
+# set) by `python -m engine.model.tune`; its measurements: engine/data/sampling_tuning.json
+# (a test checks that this is the record's choice).
+SAMPLING = {"temperature": 1.0, "top_k": None}
+
+
+def sampling_args(temperature: float | None, top_k: int | None) -> tuple[float, int | None]:
+    """(temperature, top_k) with None taking SAMPLING's value; top_k 0 means no top-k cut."""
+    t = SAMPLING["temperature"] if temperature is None else float(temperature)
+    k = SAMPLING["top_k"] if top_k is None else (int(top_k) or None)
+    return t, k
+
+
 class Generator:
     """The generative model with its training record (`record`: settings and figures)."""
 
@@ -66,28 +79,36 @@ class Generator:
         self.model = model
         self.record = dict(record or {})
 
-    def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 1.0,
+    @property
+    def sampling(self) -> dict:
+        """The default sampling setting (SAMPLING), as a new dict."""
+        return dict(SAMPLING)
+
+    def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float | None = None,
                top_k: int | None = None, type_prefix=None, crank_prefix=None,
                seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Batched decoding in the canonical frame (see `engine.model.decoding`).
 
-        ctrl: (C, 64, 2); closed (C,); n per curve. Returns tokens (R, 19), type_idx (R,),
+        ctrl: (C, 64, 2); closed (C,); n per curve. temperature / top_k None: the tuned
+        default (SAMPLING); top_k 0: no top-k cut. Returns tokens (R, 19), type_idx (R,),
         joints (R, 8, 2) canonical (NaN past each type's joint count).
         """
         from engine.model.decoding import generate_tokens
 
+        temperature, top_k = sampling_args(temperature, top_k)
         seq = generate_tokens(self.model, ctrl, closed, n, temperature=temperature, top_k=top_k,
                               type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
         ok, type_idx, joints = tk.decode_batch(seq)
         assert ok.all(), "constrained decoding produced a malformed sequence"
         return seq, type_idx, joints
 
-    def generate(self, curve, n: int, *, temperature: float = 1.0, top_k: int | None = None,
+    def generate(self, curve, n: int, *, temperature: float | None = None, top_k: int | None = None,
                  mech_type: str | None = None, crank: tuple[float, float] | None = None,
                  seed: int | None = None, affine: Affine | None = None) -> list[Generated]:
         """n mechanisms for `curve` ((m, 2), user units), in the curve's own frame.
 
-        temperature 0 is greedy. mech_type fixes the type prefix; crank = (r, theta) fixes the
+        temperature 0 is greedy; temperature / top_k None take the tuned default (SAMPLING), top_k
+        0 means no top-k cut. mech_type fixes the type prefix; crank = (r, theta) fixes the
         crank prefix p(r, theta) relative to the crank's ground pivot, r in canonical units.
         affine: a transform of the canonical input (affine sampling); outputs are mapped back.
         """

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.model.dataset import VALSET_KEY, _generate, chunk_rng
+from engine.model.dataset import TUNE_KEY, VALSET_KEY, _generate, chunk_rng
 from engine.model.tokens import N_TYPES
 from engine.topologies import TYPES
 
@@ -36,13 +36,19 @@ PATH = Path(__file__).resolve().parents[1] / "data" / "valset.npz"
 KEYS = ("types", "type_idx", "joints", "closed", "n_valid", "start", "curve", "ctrl", "tokens")
 
 
-def build() -> dict[str, np.ndarray]:
-    """The validation set's arrays (module docstring); deterministic."""
-    rng = chunk_rng(VALSET_SEED, 0, key=VALSET_KEY)
-    quotas = np.full(N_TYPES, N_VALSET // N_TYPES, np.int64)
-    quotas[rng.permutation(N_TYPES)[:N_VALSET % N_TYPES]] += 1
+def build(split: str = "validation", n: int = N_VALSET) -> dict[str, np.ndarray]:
+    """The validation set's arrays (module docstring); deterministic.
+
+    split "tune": the tuning split instead, n samples drawn the same way from its own seed
+    space (spawn key (2, 0)), disjoint from training and validation. Sampling settings are
+    tuned on it (engine.model.tune), never on the validation set.
+    """
+    key = {"validation": VALSET_KEY, "tune": TUNE_KEY}[split]
+    rng = chunk_rng(VALSET_SEED, 0, key=key)
+    quotas = np.full(N_TYPES, n // N_TYPES, np.int64)
+    quotas[rng.permutation(N_TYPES)[:n % N_TYPES]] += 1
     data, _ = _generate(rng, quotas, want_curve=True)
-    order = np.lexsort((np.arange(N_VALSET), data["type_idx"]))  # by type, draw order within
+    order = np.lexsort((np.arange(n), data["type_idx"]))  # by type, draw order within
     out = {
         "types": np.array(TYPES),
         "type_idx": data["type_idx"][order].astype(np.int64),

@@ -5,8 +5,8 @@ Figures, over the first `n_curves` validation curves:
 - `valid_rate`: fraction of decoded candidates (all sampling modes) that simulate (valid
   joints, and the mechanism moves through at least 4 crank steps).
 - `greedy_median_dtw`: median over curves of the greedy candidate's DTW (inf when it fails).
-- `best56_median_dtw`: median over curves of the best of 56 samples (temperature 1, no
-  affine transform).
+- `best56_median_dtw`: median over curves of the best of 56 samples (the generator's default
+  sampling setting, tuned on the tuning split; no affine transform).
 - `crank_hit_rate`: with crank prefixes (the paper's 7 radii x 8 angles), the fraction of
   valid mechanisms whose decoded crank vector lies within one bin of the requested one.
 DTW is plain (`invariant=False`) by default, as in the paper; both are reported by `evaluate`.
@@ -67,11 +67,11 @@ def evaluate(generator, valset: dict, n_curves: int = 100, *, seed: int = 0,
         d, v, _ = _scores(target, ti, jo, invariant)
         greedy.append(d[0])
         valid_all.append(v)
-        _, ti, jo = generator.decode(ctrl, [closed], samples, temperature=1.0, seed=seed + i)
+        _, ti, jo = generator.decode(ctrl, [closed], samples, seed=seed + i)
         d, v, _ = _scores(target, ti, jo, invariant)
         best.append(d.min())
         valid_all.append(v)
-        _, ti, jo = generator.decode(ctrl, [closed], len(grid), temperature=1.0,
+        _, ti, jo = generator.decode(ctrl, [closed], len(grid),
                                      crank_prefix=grid_bins, seed=seed + 10_000 + i)
         d, v, crank = _scores(target, ti, jo, invariant)
         valid_all.append(v)
@@ -82,6 +82,7 @@ def evaluate(generator, valset: dict, n_curves: int = 100, *, seed: int = 0,
     valid = np.concatenate(valid_all)
     return {
         "n_curves": n_curves, "dtw_mode": "invariant" if invariant else "plain",
+        "sampling": getattr(generator, "sampling", None),
         "valid_rate": float(valid.mean()),
         "greedy_median_dtw": float(np.median(greedy)),
         "best56_median_dtw": float(np.median(best)),

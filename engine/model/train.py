@@ -519,6 +519,8 @@ def main(argv=None):
     p.add_argument("--no-resume", action="store_true")
     p.add_argument("--prefetch", action="store_true")
     p.add_argument("--reuse", type=int, default=1)
+    p.add_argument("--warmup", type=int, default=None,
+                   help="warmup steps (default min(1000, steps // 20)); keep it when extending a run")
     p.add_argument("--config", type=json.loads, default=None,
                    help='ModelConfig fields as JSON, e.g. \'{"d_model": 96}\'')
     a = p.parse_args(argv)
@@ -534,7 +536,8 @@ def main(argv=None):
     cfg = ModelConfig(**a.config) if a.config else None
     rec = train(a.out_dir, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed,
                 config=cfg, resume=not a.no_resume, val_every=a.val_every,
-                ckpt_every=a.ckpt_every, progress=show, prefetch=a.prefetch, reuse=a.reuse)
+                ckpt_every=a.ckpt_every, progress=show, prefetch=a.prefetch, reuse=a.reuse,
+                warmup=a.warmup)
     print(json.dumps({k: v for k, v in rec.items() if k != "history"}, indent=1))
 
 
