@@ -359,7 +359,10 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
                    init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, out_idx)
     for l in range(L):
         i = start + l
+        if i >= N:
+            break
         if not alive[l]:
+            poses[i, :, :, :] = np.nan
             continue
         b = nb[l] if back_alive[l] else 0
         n_valid[i] = b + 1 + nf[l]
@@ -376,9 +379,13 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
             for j in range(n_out):
                 poses[i, r, j, 0] = bwd[l, b - 1 - r, j, 0]
                 poses[i, r, j, 1] = bwd[l, b - 1 - r, j, 1]
+    for l in range(L):  # NaN past each row's last pose (the caller need not pre-fill)
+        i = start + l
+        if i < N and alive[l]:
+            poses[i, n_valid[i]:, :, :] = np.nan
 
 
-LANES = 16
+LANES = 32
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
@@ -386,8 +393,8 @@ def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, s
     """Simulate inits (N, n_internal, 2) in parallel blocks of LANES; rows with not ok[i] skip.
 
     cos_t, sin_t: (steps,) cos/sin of k * 2 pi / steps. out_idx: (k,) the joints to output.
-    poses: (N, steps, k, 2) output,
-    NaN-filled by the caller, ordered by crank angle. Returns (n_valid, n_backward, closed)
+    poses: (N, steps, k, 2) output (need not be initialised: every element is written, NaN
+    past n_valid[i] and for skipped rows), ordered by crank angle. Returns (n_valid, n_backward, closed)
     (N,) arrays: pose k of mechanism i has crank angle (k - n_backward[i]) * 2 pi / steps.
     """
     n = inits.shape[0]

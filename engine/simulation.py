@@ -157,7 +157,7 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     ok = valid_mask(mech_type, joints) if check else np.isfinite(joints).all(axis=(1, 2))
     inits = internal_pose(mech_type, np.where(ok[:, None, None], joints, 0.0))
     ids = (get_topology(mech_type).coupler,) if coupler_only else tuple(range(n))
-    poses = np.full((joints.shape[0], steps, len(ids), 2), np.nan)
+    poses = np.empty((joints.shape[0], steps, len(ids), 2))  # the kernel writes every element
     cos_t, sin_t = _angle_table(steps)
     n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
                                             plan.triangles, np.ascontiguousarray(inits), ok,
