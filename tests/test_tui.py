@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from textual.geometry import Region
 from textual.widgets import Footer, Input
 
 import engine
@@ -456,6 +457,22 @@ def test_sorting_by_key_and_header_keeps_the_selection_under_the_cursor():
     assert rev == (True, ids[::-1])
     by_dtw = [c.id for c in sorted(app.pool.candidates, key=lambda c: c.dtw)]
     assert dtw[0] == "dtw" and dtw[1] == by_dtw and dtw[2] == sel
+
+
+def test_a_table_drawn_before_it_sized_its_columns_is_redrawn_at_full_width():
+    async def scenario(app, pilot, notes):
+        table = app.screen.query_one(CandidateTable)
+        for column in table.columns.values():
+            column.content_width = 0  # as before the first pool
+        table.show(app.pool, new=True)  # the columns are sized when the table is next idle
+        table.render_lines(Region(0, 0, *table.size))  # drawn before that (a busy machine)
+        await pilot.pause()
+        await pilot.pause()
+        return table.render_line(1).text  # the first row: the selection (rank 1)
+
+    app, row = drive(scenario)
+    sel = app.pool.selected
+    assert f"{sel.dtw:.4g}" in row and f"{sel.score:.4f}" in row and sel.mech_type in row
 
 
 def test_every_binding_is_in_the_palette_and_q_quits():

@@ -19,7 +19,7 @@ from typing import ClassVar
 from textual import work
 from textual.app import App
 from textual.binding import Binding, BindingType
-from textual.reactive import reactive, var
+from textual.reactive import var
 from textual.worker import Worker, WorkerState, get_current_worker
 
 from engine.selection import PRESETS
@@ -87,9 +87,10 @@ class SmoothSynthApp(Dialogs, App):
         Binding("q", "quit", "quit", id="quit"),
     ]
 
-    preset: reactive[str | None] = reactive("balanced")
-    w_c: reactive[float] = reactive(0.5)
-    alpha: reactive[float] = reactive(0.5)
+    # vars: reactives that do not repaint the whole screen (the watchers redraw what changes)
+    preset: var[str | None] = var("balanced")
+    w_c: var[float] = var(0.5)
+    alpha: var[float] = var(0.5)
     strategy: var[str] = var("combined", init=False)
     generator_name: var[str] = var("model", init=False)
     highlighted: var[int | None] = var(None, init=False)

@@ -11,15 +11,13 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from rich.measure import Measurement
-from rich.segment import Segment
-from rich.style import Style
 from rich.text import Text
 from textual.binding import Binding, BindingType
 from textual.message import Message
 from textual.widgets import DataTable
 
 from engine.sampling import describe
+from tui.widgets.fast_table import Cell, FastTable
 
 # (key, label, numeric); numeric columns are right-aligned
 COLUMNS = (
@@ -47,39 +45,13 @@ def ranks(pool) -> dict[int, int]:
     return {c[i].id: r + 1 for r, i in enumerate(order)}
 
 
-_BOLD = Style(bold=True)
-
-
-class Cell:
-    """A one-line table cell: plain text, left or right aligned, bold for the selection.
-
-    Cheaper to render than rich Text (the table re-renders every visible cell after a
-    re-selection); `cid` is the candidate id (the sort key's handle)."""
-
-    __slots__ = ("bold", "cid", "right", "text")
-
-    def __init__(self, text: str, right: bool = False, bold: bool = False, cid: int = -1) -> None:
-        self.text, self.right, self.bold, self.cid = text, right, bold, cid
-
-    def __rich_console__(self, console, options):
-        w = options.max_width
-        t = self.text[:w]
-        yield Segment(t.rjust(w) if self.right else t.ljust(w), _BOLD if self.bold else None)
-
-    def __rich_measure__(self, console, options) -> Measurement:
-        return Measurement(len(self.text), len(self.text))
-
-    def __str__(self) -> str:
-        return self.text
-
-
 @dataclass
 class _Sort:
     column: str = "rank"
     reverse: bool = False
 
 
-class CandidateTable(DataTable):
+class CandidateTable(FastTable):
     """The pool as a table. `show(pool, pick, new=...)` fills (new pool) or updates it."""
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -150,6 +122,7 @@ class CandidateTable(DataTable):
                 self._bold[c.id] = c.selected
                 self.add_row(*(self._cell(c, k, t) for k, (_, t) in cells.items()), key=str(c.id))
         else:
+            changed = []
             for c in pool.candidates:
                 restyle = self._bold[c.id] != c.selected  # the selection's row is bold
                 self._bold[c.id] = c.selected
@@ -159,7 +132,8 @@ class CandidateTable(DataTable):
                     self._values[c.id][k] = v
                     if restyle or texts[k] != t:  # only what changed
                         texts[k] = t
-                        self.update_cell(str(c.id), k, self._cell(c, k, t))
+                        changed.append((str(c.id), k, self._cell(c, k, t)))
+            self.set_cells(changed)  # one refresh
         self._pool = pool
         self._sort()
         self.show_selected()
@@ -213,36 +187,6 @@ class CandidateTable(DataTable):
 
     def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
         event.stop()
-
-    def _render_cell(self, row_index: int, column_index: int, base_style: Style, width: int,
-                     cursor: bool = False, hover: bool = False):
-        """A fast path for body `Cell`s: one Segment per cell instead of rich's Padding and
-        Styled rendering (a re-selection re-renders every visible cell; this is most of the
-        redraw). Same styles, cache key and click metadata as DataTable._render_cell (textual
-        is pinned exactly; anything else falls back to it)."""
-        if row_index < 0 or column_index < 0 or self.fixed_rows or self.fixed_columns:
-            return super()._render_cell(row_index, column_index, base_style, width, cursor, hover)
-        row_key = self._row_locations.get_key(row_index)
-        column_key = self._column_locations.get_key(column_index)
-        cell = self._data[row_key][column_key]
-        if not isinstance(cell, Cell):
-            return super()._render_cell(row_index, column_index, base_style, width, cursor, hover)
-        cache_key = (row_key, column_key, base_style, cursor, hover, self._show_hover_cursor,
-                     self._update_count, self._pseudo_class_state)
-        lines = self._cell_render_cache.get(cache_key)
-        if lines is None:
-            component_style, post_style = self._get_styles_to_render_cell(
-                False, False, False, hover, cursor, self.show_cursor, self._show_hover_cursor,
-                self.cursor_foreground_priority == "css", self.cursor_background_priority == "css")
-            pad = self.cell_padding
-            inner = max(0, width - 2 * pad)
-            t = cell.text[:inner]
-            t = t.rjust(inner) if cell.right else t.ljust(inner)
-            style = base_style + Style.from_meta({"row": row_index, "column": column_index})
-            style = style + component_style + (_BOLD if cell.bold else Style()) + post_style
-            lines = [[Segment(" " * pad + t + " " * pad, style)]]
-            self._cell_render_cache[cache_key] = lines
-        return lines
 
     @property
     def highlighted_id(self) -> int | None:

@@ -8,7 +8,8 @@ selected `*`, highlighted `@`. Colours come from the app's theme variables.
 from __future__ import annotations
 
 from textual.color import Color, ColorParseError
-from textual_plotext import PlotextPlot
+
+from tui.widgets.cached_plot import CachedPlot
 
 MARKERS = {"affine": "o", "crank": "+", "dense": "x"}
 STRATEGY_COLORS = {"affine": "primary", "crank": "secondary", "dense": "accent"}
@@ -37,18 +38,29 @@ def thin(xs, ys, n: int):
     return xs, ys
 
 
-class ParetoPlot(PlotextPlot):
+class ParetoPlot(CachedPlot):
     """DTW (x) against L_smooth (y) of a pool."""
 
     def show(self, pool, highlighted_id: int | None) -> None:
+        if pool is None or not len(pool):
+            self.show_picture(None, self._draw_empty)
+            return
+        cands = pool.candidates
+        hi = next((i for i, c in enumerate(cands) if c.id == highlighted_id and not c.selected), None)
+        key = (tuple((c.strategy, c.dtw, c.l_smooth) for c in cands), tuple(pool.pareto_indices),
+               hi, pool.selected_index)
+        self.show_picture(key, lambda: self._draw_pool(pool, hi))
+
+    def _draw_empty(self) -> None:
         plt = self.plt
-        plt.clf()
         plt.xlabel("DTW")
         plt.ylabel("L_smooth")
-        if pool is None or not len(pool):
-            plt.title("no candidates")
-            self.refresh()
-            return
+        plt.title("no candidates")
+
+    def _draw_pool(self, pool, hi: int | None) -> None:
+        plt = self.plt
+        plt.xlabel("DTW")
+        plt.ylabel("L_smooth")
         present = {c.strategy for c in pool.candidates}
         legend = " ".join(f"{m} {n}" for n, m in MARKERS.items() if n in present)
         head = f"front {len(pool.pareto_indices)}/{len(pool)}"
@@ -67,11 +79,9 @@ class ParetoPlot(PlotextPlot):
         if len(front) > 1:
             plt.plot([c.dtw for c in front], [c.l_smooth for c in front], marker="braille",
                      color=theme_rgb(self.app, "foreground"))
-        by_id = {c.id: c for c in pool.candidates}
-        h = by_id.get(highlighted_id)
-        if h is not None and not h.selected:
+        if hi is not None:
+            h = pool.candidates[hi]
             plt.scatter([h.dtw], [h.l_smooth], marker="@", color=theme_rgb(self.app, "success"))
         s = pool.selected
         if s is not None:
             plt.scatter([s.dtw], [s.l_smooth], marker="*", color=theme_rgb(self.app, "warning"))
-        self.refresh()

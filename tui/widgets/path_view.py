@@ -9,9 +9,9 @@ Speed bins (s_t / mean(s)): `.` < 0.5 (dwell), `:` < 0.8, `o` < 1.25, `O` < 2, `
 from __future__ import annotations
 
 import numpy as np
-from textual_plotext import PlotextPlot
 
 from engine.metrics import speed_profile
+from tui.widgets.cached_plot import CachedPlot
 from tui.widgets.pareto_plot import theme_rgb, thin
 
 BINS = (0.5, 0.8, 1.25, 2.0)
@@ -25,23 +25,18 @@ def speed_bins(trajectory: np.ndarray) -> np.ndarray:
     return np.digitize(speed_profile(trajectory), BINS)
 
 
-class PathView(PlotextPlot):
+class PathView(CachedPlot):
     """Target (line) and a candidate's trajectory (points by speed bin)."""
 
-    _last = None
-
-    def on_resize(self) -> None:
-        if self._last is not None:  # the equal-scale limits depend on the size
-            self.show(*self._last)
-
     def show(self, target: np.ndarray | None, candidate) -> None:
-        self._last = (target, candidate)
-        plt = self.plt
-        plt.clf()
         if target is None:
-            plt.title("no curve")
-            self.refresh()
+            self.show_picture(None, lambda: self.plt.title("no curve"))
             return
+        path = None if candidate is None else (candidate.id, candidate.trajectory.tobytes())
+        self.show_picture((target.tobytes(), path), lambda: self._draw_path(target, candidate))
+
+    def _draw_path(self, target: np.ndarray, candidate) -> None:
+        plt = self.plt
         plt.title("target and " + ("no candidate" if candidate is None else f"#{candidate.id}"))
         width = max(self.size.width, 20)
         tx, ty = thin(target[:, 0], target[:, 1], 2 * width)
@@ -63,7 +58,6 @@ class PathView(PlotextPlot):
                                 color=theme_rgb(self.app, color))
             pts.append(traj)
         self._equal_axes(np.vstack(pts))
-        self.refresh()
 
     def _equal_axes(self, pts: np.ndarray) -> None:
         lo, hi = pts.min(axis=0), pts.max(axis=0)

@@ -37,6 +37,10 @@ def _label(name: str, candidate, data) -> str:
 class SpeedProfiles(Vertical):
     """`show(selected, highlighted, picks)`: picks maps preset name -> candidate."""
 
+    def __init__(self, **kw) -> None:
+        super().__init__(**kw)
+        self._shown: dict[str, object] = {}  # row -> the candidate it shows
+
     def compose(self) -> ComposeResult:
         for name in ROWS:
             with Horizontal(classes="speed-row"):
@@ -51,9 +55,19 @@ class SpeedProfiles(Vertical):
         short = {"selected": "sel", "highlighted": "hi"}
         for name, cand in (("selected", selected), ("highlighted", highlighted),
                            *((p, picks.get(p)) for p in PRESET_ROWS)):
+            if name in self._shown and _same(self._shown[name], cand):
+                continue  # a re-selection moves some rows only: leave the others alone
+            self._shown[name] = cand
             data = profile(cand)
             self.query_one(f"#spark-{name}", Sparkline).data = data
             text = _label(short.get(name, name), cand, data)
             if name in PRESET_ROWS:
                 text = f"{name[:3]} " + (f"#{cand.id}" if cand is not None else "-")
             self.query_one(f"#label-{name}", Label).update(text)
+
+
+def _same(a, b) -> bool:
+    """The same candidate of the same pool (a re-selection copies candidates, not their paths)."""
+    if a is None or b is None:
+        return a is b
+    return a.id == b.id and a.trajectory is b.trajectory
