@@ -90,6 +90,21 @@ def test_quality_figures_on_two_curves(gen):
     assert r["best56_median_dtw"] <= r["greedy_median_dtw"] or not np.isfinite(r["greedy_median_dtw"])
 
 
+def test_default_sampling_is_the_tuning_records_choice():
+    """SAMPLING is what engine.model.tune chose on the tuning split (and the record says so)."""
+    import json
+
+    from engine.model import generator as g
+    from engine.model.tune import OUT
+
+    rec = json.loads(OUT.read_text())
+    assert rec["split"] == "tune" and rec["n_curves"] >= 100
+    assert g.SAMPLING == rec["best"]
+    best = min(rec["results"], key=lambda r: r["median"]["curve"])
+    assert (best["temperature"], best["top_k"] or None) == (rec["best"]["temperature"],
+                                                            rec["best"]["top_k"])
+
+
 def test_sampling_args_defaults_and_no_cut():
     from engine.model.generator import SAMPLING, sampling_args
 

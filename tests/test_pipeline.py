@@ -150,7 +150,7 @@ def test_affine_rows_are_mapped_back(pool, gen, curve):
     back, tau = R^T (tau~ - t)."""
     inp = prepare_curve(curve)
     grid = sampling.grid("combined")
-    _, type_idx, joints = _decode_grid(gen, inp, grid, None, 1.0, None, 0)  # the pipeline's call
+    _, type_idx, joints = _decode_grid(gen, inp, grid, None, None, None, 0)  # the pipeline's call (defaults)
     checked = 0
     for c in pool.candidates:
         gp = grid[c.id]

@@ -21,8 +21,17 @@ from engine.model.make_valset import load as load_valset
 from engine.model.quality import evaluate
 from engine.model.train import load_model, save_model
 
-COMMAND = ("python -m engine.model.train train_runs/gen1 --steps 14000 --batch-size 256 "
-           "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250")
+# How the shipped weights were made: train_runs/gen1.sh runs these in order (each resumes
+# bit-identically from train_runs/gen1/ckpt.pt; the schedule was extended twice, keeping the
+# 700 warmup steps of the first command).
+COMMANDS = (
+    "python -m engine.model.train train_runs/gen1 --steps 14000 --stop-at 9000 --batch-size 256 "
+    "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
+    "python -m engine.model.train train_runs/gen1 --steps 24000 --warmup 700 --stop-at 10000 "
+    "--batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
+    "python -m engine.model.train train_runs/gen1 --steps 20000 --warmup 700 --batch-size 256 "
+    "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
+)
 
 
 def export(ckpt: Path, out: Path = DEFAULT_PATH, n_eval: int = 100) -> dict:
@@ -31,7 +40,7 @@ def export(ckpt: Path, out: Path = DEFAULT_PATH, n_eval: int = 100) -> dict:
     model = load_model(ckpt)
     vals = [h for h in state.get("history", []) if "val" in h]
     record = {
-        "command": COMMAND, "step": int(state["step"]), "schedule_steps": state["train_args"]["steps"],
+        "commands": list(COMMANDS), "step": int(state["step"]), "schedule_steps": state["train_args"]["steps"],
         "samples": int(state["samples"]), "wall_s": float(state["wall"]),
         "train_args": state["train_args"], "config": model.config.to_dict(),
         "params": model.n_params(), "last_val": vals[-1] if vals else None,

@@ -519,6 +519,8 @@ def main(argv=None):
     p.add_argument("--no-resume", action="store_true")
     p.add_argument("--prefetch", action="store_true")
     p.add_argument("--reuse", type=int, default=1)
+    p.add_argument("--stop-at", type=int, default=None,
+                   help="stop (with a checkpoint) after this step; the schedule still runs to --steps")
     p.add_argument("--warmup", type=int, default=None,
                    help="warmup steps (default min(1000, steps // 20)); keep it when extending a run")
     p.add_argument("--config", type=json.loads, default=None,
@@ -537,7 +539,7 @@ def main(argv=None):
     rec = train(a.out_dir, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed,
                 config=cfg, resume=not a.no_resume, val_every=a.val_every,
                 ckpt_every=a.ckpt_every, progress=show, prefetch=a.prefetch, reuse=a.reuse,
-                warmup=a.warmup)
+                warmup=a.warmup, stop_at=a.stop_at)
     print(json.dumps({k: v for k, v in rec.items() if k != "history"}, indent=1))
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 # (temperature, top_k); top_k 0: no top-k cut
-SETTINGS = ((1.0, 0), (0.8, 0), (0.6, 0), (0.6, 16), (0.5, 16), (0.5, 8), (0.4, 8), (0.3, 8))
+SETTINGS = ((1.0, 0), (0.6, 0), (0.6, 16), (0.5, 8), (0.4, 8), (0.3, 8), (0.5, 4), (0.4, 4))
 OUT = Path(__file__).resolve().parents[1] / "data" / "sampling_tuning.json"
 
 
