@@ -2,9 +2,10 @@
 the first pool has loaded (100 x 30 and 80 x 24), the details view (enter) and the help view
 (?), at a fixed size.
 
-Deterministic by construction: a tiny randomly initialised model with a fixed seed, seed 0 for
-the pool, the first run finished before the screenshot (`run_before` waits for the worker),
-and the status line's run time, the one figure that differs between runs, set to 0 before the
+Deterministic by construction, on any machine: the pool comes from `tiny.StandInGenerator`
+(stored validation mechanisms, no model numerics that could differ between CPUs), the first
+run finishes before the screenshot (`run_before` waits for the worker), and the status line's
+run time, the one figure that differs between runs, set to 0 before the
 screen is taken. Snapshots change between Textual releases (textual is pinned exactly); after
 an intended change of the screens, regenerate them with
 `python -m pytest tests/test_tui_snapshots.py --snapshot-update` and review the SVGs
@@ -22,10 +23,9 @@ from pathlib import Path
 
 import pytest
 
-from engine.model.generator import Generator
 from tui.app import SmoothSynthApp
 
-from tiny import tiny_model
+from tiny import StandInGenerator
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
@@ -37,9 +37,9 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @pytest.fixture
 def app(monkeypatch) -> SmoothSynthApp:
-    """The app on the sample curve with a tiny model (seed 0), in colour."""
+    """The app on the sample curve with the model-free stand-in generator, in colour."""
     monkeypatch.delenv("NO_COLOR", raising=False)
-    return SmoothSynthApp(CURVE, generator=Generator(tiny_model(0)), seed=0)
+    return SmoothSynthApp(CURVE, generator=StandInGenerator(), seed=0)
 
 
 async def loaded(pilot) -> None:
