@@ -63,7 +63,7 @@ from engine.model.generator import (
     prepare_curve,
     to_user,
 )
-from engine.pool import Pool, resolve_weights
+from engine.pool import Pool, _ro, resolve_weights
 from engine.sampling import grid as grid_of
 from engine.selection import Weights
 from engine.simulation import simulate_batch
@@ -183,12 +183,6 @@ def _extra_metrics(traj, poses, mech_type, steps):
     return sm, sp, ta
 
 
-def _freeze(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64).copy()
-    a.setflags(write=False)
-    return a
-
-
 def synthesize(curve, *, strategy: str = "combined", generator="model", preset: str | None = "balanced",
                weights: float | Weights | None = None, alpha: float = 0.5, mech_type: str | None = None,
                refine: bool = False, seed: int | None = 0, dtw_mode: str | None = None,
@@ -228,7 +222,7 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     closed = is_closed(points)
     mode = dtw_mode or ("invariant" if closed else "plain")
     with _one_blas_thread():
-        target = _freeze(target_points(points, 200, closed))
+        target = _ro(target_points(points, 200, closed))
         inp = prepare_curve(points, closed)
     timings["prepare"] = time.perf_counter() - t0
 
@@ -289,7 +283,7 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
         sm_, sp_, ta_ = _extra_metrics(traj, poses, t, steps)
         gp = grid[i]
         parts.append({"id": i, "strategy": gp.strategy, "params": gp.params,
-                      "mechanism": Mechanism(t, j), "trajectory": _freeze(traj), "closed": cl,
+                      "mechanism": Mechanism(t, j), "trajectory": _ro(traj), "closed": cl,
                       "dtw": float(d[n]), "cv_s": float(cv[n]), "j_hat": float(jh[n]),
                       "speed_metric": sm_, "sparc": sp_, "transmission_angle": ta_})
     timings["score"] = time.perf_counter() - t0
@@ -390,7 +384,7 @@ def _refine(pool: Pool, bound: float = REFINE_BOUND, max_evals: int = REFINE_EVA
         return MappingProxyType({
             "mechanism": mechanism, "dtw": float(d), "cv_s": float(cv), "j_hat": float(jh),
             "l_smooth": float(a * cv + (1 - a) * jh), "score": float(score_),
-            "closed": closed, "trajectory": _freeze(traj)})
+            "closed": closed, "trajectory": _ro(traj)})
 
     before = summary(c.mechanism, _evaluate(pool, t, c.joints.copy()), f0)
     return MappingProxyType({

@@ -45,14 +45,13 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.pipeline import GENERATORS, synthesize
+from engine.pipeline import DTW_MODES, GENERATORS, synthesize
 from engine.selection import PRESETS, select, weights_for
 
-__all__ = ["CONDITIONS", "ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyMismatch", "StudyResult",
+__all__ = ["ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyMismatch", "StudyResult",
            "load_results", "load_valset", "run_study", "sample_conditions"]
 
 STUDY_STRATEGIES = ("affine", "crank", "combined")
-CONDITIONS = ("random", "curve", "balanced", "smooth")
 ROW_CONDITIONS = ("random", "random_mean", "curve", "balanced", "smooth")
 """Conditions of samples.csv and the table, in order (random_mean: the random expectation)."""
 GRID_SIZE = 112  # grid points decoded and evaluated per sample (the combined grid)
@@ -267,7 +266,7 @@ def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, gener
     t_start = time.perf_counter()
     strategies = _check_strategies(strategies)
     alpha = _check_alpha(alpha)
-    if dtw_mode not in ("plain", "invariant"):
+    if dtw_mode not in DTW_MODES:
         raise ValueError(f"dtw_mode must be 'plain' or 'invariant', got {dtw_mode!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")

@@ -17,14 +17,13 @@ optional extra ``plots``).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from engine.atomic import atomic_open
 from engine.metrics import speed_profile
+from engine.sampling import describe
 from engine.selection import PRESETS, pareto_front, select, weights_for
 from engine.study import (
     STUDY_STRATEGIES,
@@ -48,14 +47,7 @@ def strategy_view(pool, strategy: str) -> dict:
     l = np.asarray([c.l_smooth for c in cands], np.float64)
     picks = {p: int(select(d, l, weights_for(p))) for p in PRESETS} if cands else {}
     return {"strategy": strategy, "candidates": cands, "dtw": d, "l_smooth": l,
-            "front": pareto_front(d, l) if cands else np.zeros(0, np.int64), "picks": picks}
-
-
-def _params(c) -> str:
-    p = c.params
-    if "rotation_deg" in p:
-        return f"R{p['rotation_deg']:g} ({p['tx']:g},{p['ty']:g})"
-    return f"r{p['crank_r']:g}@{p['crank_theta_deg']:g}"
+            "front": pareto_front(d, l), "picks": picks}
 
 
 def _text_figures(sample: int, views: list[dict], width: int, height: int) -> str:
@@ -95,7 +87,7 @@ def _text_figures(sample: int, views: list[dict], width: int, height: int) -> st
         for p, j in v["picks"].items():
             c = v["candidates"][j]
             sp = speed_profile(c.trajectory)
-            lines.append(f"  {MARKS[p]} {p:8s} id {c.id:3d} {c.strategy:6s} {_params(c):18s} {c.mech_type:7s}"
+            lines.append(f"  {MARKS[p]} {p:8s} id {c.id:3d} {c.strategy:6s} {describe(c.params):18s} {c.mech_type:7s}"
                          f" DTW {c.dtw:.3f}  L_smooth {c.l_smooth:.4f}  peak speed {sp.max():.2f} x mean")
         parts.append("\n".join(lines) + "\n\n" + obj.rstrip() + "\n\n" + spd.rstrip() + "\n")
     return "\n".join(parts)
@@ -132,15 +124,11 @@ def _png_figures(out: Path, sample: int, views: list[dict]) -> list[Path]:
             ax.legend(fontsize=8)
         fig.tight_layout()
         path = out / f"figure_{sample}_{kind}.png"
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=out)
-        os.close(fd)
         try:
-            fig.savefig(tmp, dpi=120)
-            os.replace(tmp, path)
+            with atomic_open(path, "wb") as fh:
+                fig.savefig(fh, format="png", dpi=120)
         finally:
             mpl.close(fig)
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         files.append(path)
     return files
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_open
-from engine.study import ROW_CONDITIONS, StudyResult, sample_conditions
+from engine.study import RESULTS, ROW_CONDITIONS, StudyResult, sample_conditions
 
 __all__ = ["PAPER_TABLE1", "SAMPLE_COLUMNS", "TABLE_COLUMNS", "format_headline", "headlines",
            "sample_rows", "table_markdown", "table_rows", "write_report"]
@@ -244,7 +244,7 @@ def write_report(out: Path, records: list[dict], strategies, seed: int, run: dic
         md += f"\n{len(run['errors'])} samples failed (no candidates): see run.json.\n"
     files = {"samples": out / "samples.csv", "table_csv": out / "table.csv",
              "table_md": out / "table.md", "run": out / "run.json",
-             "results": out / "results.jsonl"}
+             "results": out / RESULTS}
     _write(files["samples"], _csv_text(SAMPLE_COLUMNS, rows))
     _write(files["table_csv"], _csv_text(TABLE_COLUMNS, table))
     _write(files["table_md"], md)

@@ -27,7 +27,7 @@ Rejections, in order (`Stats.rejected`, counted per candidate):
   keep nearly every candidate the full rules accept: it drops ~1-2% of the acceptable open
   dyad-type ones and up to ~6% of the acceptable Newton-type ones (those whose coarse and
   fine motions differ: a branch jump or a failed solve at 10 degree steps), a small bias
-  of the distribution against motions the coarse simulation gets wrong; the survivors are sorted by their coarse motion so that the simulator's 16-lane
+  of the distribution against motions the coarse simulation gets wrong; the survivors are sorted by their coarse motion so that the simulator's 32-lane
   blocks, which run as long as their longest lane, hold similar motions (10-40% less
   simulator time).
 - ``motion``: fewer than 60 valid poses; ``nonfinite``: a NaN or infinite curve point;
@@ -317,13 +317,9 @@ def _postprocess(poses, n_valid, closed, joints, coupler, min_valid, min_rms, li
             reason[i] = _MOTION
             continue
         fin = True
-        sx = 0.0
-        sy = 0.0
         for k in range(nv):
             x, y = poses[i, k, coupler, 0], poses[i, k, coupler, 1]
             fin = fin and np.isfinite(x) and np.isfinite(y)
-            sx += x
-            sy += y
         if not fin:
             reason[i] = _NONFINITE
             continue

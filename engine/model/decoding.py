@@ -16,7 +16,6 @@ decoder, the remaining tokens sampled conditioned on them.
 
 from __future__ import annotations
 
-# Before torch loads (see engine/model/network.py): idle OpenMP threads sleep instead of spin.
 import numpy as np
 import torch
 

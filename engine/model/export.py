@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from engine.atomic import atomic_open
 from engine.model.generator import DEFAULT_PATH, Generator
 from engine.model.make_valset import load as load_valset
 from engine.model.quality import evaluate
@@ -49,9 +50,8 @@ def export(ckpt: Path, out: Path = DEFAULT_PATH, n_eval: int = 100) -> dict:
     if n_eval:
         record["quality"] = evaluate(Generator(model, record), load_valset(), n_curves=n_eval)
     save_model(model, out, record)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    os.replace(tmp, out.with_suffix(".json"))
+    with atomic_open(out.with_suffix(".json")) as f:
+        f.write(json.dumps(record, indent=1) + "\n")
     return record
 
 

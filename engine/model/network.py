@@ -27,8 +27,6 @@ close to one core's and cost little when the cores are free.
 from __future__ import annotations
 
 
-# Before torch loads (see engine/model/network.py): idle OpenMP threads sleep instead of spin.
-
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -101,10 +99,6 @@ class DecodeCache:
     cross_v: list[torch.Tensor]
     pos: int = 0
 
-    @property
-    def batch(self) -> int:
-        return self.cross_k[0].shape[0]
-
 
 class _Attention(nn.Module):
     """Multi-head attention with separate query and key/value projections."""
@@ -139,9 +133,8 @@ class _Attention(nn.Module):
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=causal)
         return self.out(self._merge(y))
 
-    def forward(self, x: torch.Tensor, ctx: torch.Tensor | None = None,
-                causal: bool = False) -> torch.Tensor:
-        k, v = self.project_kv(x if ctx is None else ctx)
+    def forward(self, x: torch.Tensor, causal: bool = False) -> torch.Tensor:
+        k, v = self.project_kv(x)
         return self.attend(x, k, v, causal=causal)
 
 

@@ -21,12 +21,10 @@ import numpy as np
 from engine.curves import target_points
 from engine.dtw import dtw_batch
 from engine.model import tokens as tk
+from engine.model.generator import crank_bins
+from engine.sampling import CRANK_GRID
 from engine.simulation import simulate_batch
 from engine.topologies import TYPES
-
-RADII = (0.125, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)
-ANGLES = tuple(np.radians(np.arange(0, 360, 45)))
-
 
 def _scores(target: np.ndarray, type_idx: np.ndarray, joints: np.ndarray, invariant: bool):
     """DTW of each decoded row (canonical joints (R, 8, 2)) to target (200, 2); inf if invalid.
@@ -55,8 +53,7 @@ def evaluate(generator, valset: dict, n_curves: int = 100, *, seed: int = 0,
     """Quality figures of `generator` on the first n_curves validation curves (module doc)."""
     t0 = time.perf_counter()
     greedy, best, valid_all, crank_hits, crank_valid = [], [], [], 0, 0
-    grid = np.array([[r * np.cos(a), r * np.sin(a)] for r in RADII for a in ANGLES])
-    grid_bins = tk.to_bin(grid)
+    grid_bins = np.array([crank_bins(*gp.crank) for gp in CRANK_GRID])  # the paper's 7 x 8
     for i in range(n_curves):
         nv = int(valset["n_valid"][i])
         curve = valset["curve"][i, :nv].astype(np.float64)
@@ -71,7 +68,7 @@ def evaluate(generator, valset: dict, n_curves: int = 100, *, seed: int = 0,
         d, v, _ = _scores(target, ti, jo, invariant)
         best.append(d.min())
         valid_all.append(v)
-        _, ti, jo = generator.decode(ctrl, [closed], len(grid),
+        _, ti, jo = generator.decode(ctrl, [closed], len(grid_bins),
                                      crank_prefix=grid_bins, seed=seed + 10_000 + i)
         d, v, crank = _scores(target, ti, jo, invariant)
         valid_all.append(v)

@@ -21,10 +21,6 @@ end. Both load with ``torch.load(..., weights_only=True)``; `load_model` reads e
 
 from __future__ import annotations
 
-import os
-
-# Before torch loads (see engine/model/network.py): idle OpenMP threads sleep instead of spin.
-
 import math
 import queue
 import threading
@@ -37,6 +33,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from engine.atomic import atomic_open
 from engine.model.network import MechTransformer, ModelConfig
 from engine.model.tokens import COORD_OFFSET as COORD0
 from engine.model.tokens import PAD
@@ -180,11 +177,6 @@ class _Prefetcher:
 
 def _default_valset(seed: int, n: int):
     from engine.model import dataset
-    if hasattr(dataset, "make_valset"):
-        try:
-            return dataset.make_valset(seed, n)
-        except TypeError:
-            pass
     return dataset.sample_chunk(dataset.chunk_rng(seed, 0, dataset.VALSET_KEY), n)[0]
 
 
@@ -258,13 +250,8 @@ def evaluate(model: MechTransformer, ctrl, closed, tokens, batch_size: int = 512
 # --- files --------------------------------------------------------------------------------
 
 def _atomic_save(obj, path: Path):
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_open(path, "wb") as fh:
+        torch.save(obj, fh)
 
 
 def save_model(model: MechTransformer, path, record: dict | None = None):

@@ -12,8 +12,8 @@ each of the first `n` tuning curves it records, DTW plain as in the paper's stud
 
 Medians over curves are reported per setting; the setting with the lowest median `curve`
 figure is `best`. Run ``python -m engine.model.tune [--n 100] [--out FILE]``; the committed
-record is `engine/data/sampling_tuning.json`, and `engine.pipeline.DEFAULT_TEMPERATURE` /
-`DEFAULT_TOP_K` hold its choice.
+record is `engine/data/sampling_tuning.json`, and `engine.model.generator.SAMPLING` holds its
+choice.
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ def score_setting(gen, split: dict, n: int, temperature: float, top_k: int,
     from engine.curves import target_points
     from engine.model.quality import _scores
     from engine.pipeline import synthesize
-    from engine.selection import select
 
     rows = {k: [] for k in ("best56", "curve", "curve_l", "balanced_dtw", "balanced_l")}
     for i in range(n):
@@ -54,13 +53,11 @@ def score_setting(gen, split: dict, n: int, temperature: float, top_k: int,
             for k in ("curve", "curve_l", "balanced_dtw", "balanced_l"):
                 rows[k].append(float("inf"))
             continue
-        d = np.array([c.dtw for c in pool.candidates])
-        ls = np.array([c.l_smooth for c in pool.candidates])
-        c_i, b_i = select(d, ls, 1.0), select(d, ls, 0.5)
-        rows["curve"].append(float(d[c_i]))
-        rows["curve_l"].append(float(ls[c_i]))
-        rows["balanced_dtw"].append(float(d[b_i]))
-        rows["balanced_l"].append(float(ls[b_i]))
+        cur, bal = pool.selected, pool.reweight(preset="balanced").selected
+        rows["curve"].append(cur.dtw)
+        rows["curve_l"].append(cur.l_smooth)
+        rows["balanced_dtw"].append(bal.dtw)
+        rows["balanced_l"].append(bal.l_smooth)
     return rows
 
 
@@ -94,7 +91,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--model", default=None, help="weights (default: the shipped generator)")
     p.add_argument("--out", type=Path, default=OUT, help=f"record (default {OUT})")
     a = p.parse_args(argv)
-    gen = load_generator(a.model) if a.model else load_generator()
+    gen = load_generator(a.model)
 
     def show(r):
         m = r["median"]
