@@ -14,6 +14,7 @@ JSON output.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 from collections.abc import Mapping
@@ -269,6 +270,13 @@ class Pool:
         if selected_only:
             cands = () if self.selected is None else (self.selected,)
         return [c.csv_row() for c in cands]
+
+    def write_csv(self, fh, selected_only: bool = False) -> None:
+        """Write csv_rows(selected_only) with a CSV_COLUMNS header to the text file fh
+        (opened with newline=""), one "\n" per row."""
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(self.csv_rows(selected_only))
 
 
 def _jsonable(v):

@@ -22,13 +22,13 @@ from textual.binding import Binding, BindingType
 from textual.reactive import var
 from textual.worker import Worker, WorkerState, get_current_worker
 
+from engine.sampling import STRATEGIES
 from engine.selection import PRESETS
 from tui.dialogs import Dialogs
 from tui.messages import PoolReady, RefineReady, RunProgress, RunSettings
 from tui.screens.main import MainScreen
 from tui.widgets.candidate_table import CandidateTable
 
-STRATEGIES = ("affine", "crank", "combined", "dense")
 SAMPLE_CURVE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"
 RETRIEVAL = type("Retrieval", (), {"__repr__": lambda self: "RETRIEVAL"})()
 """The generators' spec for engine.retrieval (nearest neighbours; its database is built once)."""
@@ -124,7 +124,6 @@ class SmoothSynthApp(Dialogs, App):
         self.set_reactive(SmoothSynthApp.alpha, _clamp01(alpha))
         self.base_pool = None  # the pool as synthesized (the reweight cache)
         self.pool = None  # what is shown: base_pool re-selected (and the user's pick)
-        self.points = None  # the curve's points
         self.settings: RunSettings | None = None  # what the shown pool was made with
         self.user_pick: int | None = None
         self.refinement = None
@@ -191,8 +190,7 @@ class SmoothSynthApp(Dialogs, App):
                                  alpha=alpha, seed=settings.seed)
         if worker.is_cancelled:
             return
-        pool = dataclasses.replace(pool, timings={**pool.timings, "wall": time.perf_counter() - t0})
-        self.post_message(PoolReady(run_id, pool, points, settings))
+        self.post_message(PoolReady(run_id, pool, settings, time.perf_counter() - t0))
 
     @work(thread=True, exclusive=True, group="engine", exit_on_error=False)
     def _refine(self, run_id: int, pool):
@@ -213,11 +211,11 @@ class SmoothSynthApp(Dialogs, App):
             return  # stale: cancelled or superseded
         first = self.base_pool is None
         self.running = False
-        self.base_pool, self.points, self.settings = message.pool, message.points, message.settings
+        self.base_pool, self.settings = message.pool, message.settings
         self.curve_path = message.settings.curve
         self.user_pick = None
         self.refinement = None
-        self.timings["last_run"] = message.pool.timings.get("wall", message.pool.timings["total"])
+        self.timings["last_run"] = message.wall
         self.reselect(new=True)
         if first:
             self.call_after_refresh(self._record, "first_screen", self._t_created)

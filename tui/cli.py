@@ -143,10 +143,6 @@ def _evaluate(args) -> int:
     if not (math.isfinite(args.alpha) and 0.0 <= args.alpha <= 1.0):
         return fail(f"--alpha must lie in [0, 1], got {args.alpha:g}")
     strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
-    from engine.pipeline import GENERATORS
-
-    if args.generator not in GENERATORS:
-        return fail(f"--generator {args.generator} is not available yet; choose one of: {', '.join(GENERATORS)}")
     settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
                 "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
     try:
@@ -355,7 +351,6 @@ def _select(args) -> int:
     import engine
     from engine.atomic import atomic_open
     from engine.pipeline import check_mech_type, get_generator, synthesize
-    from engine.pool import CSV_COLUMNS
     from engine.sampling import describe
 
     def fail(message) -> int:
@@ -404,9 +399,7 @@ def _select(args) -> int:
         return ExitCode.FAILURE
 
     def write_csv(fh) -> None:
-        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
-        w.writeheader()
-        w.writerows(pool.csv_rows(args.selected_only))
+        pool.write_csv(fh, args.selected_only)
 
     text = json.dumps(pool.to_dict(args.selected_only), allow_nan=False) + "\n" if args.json else None
     for out, write in ((args.csv, write_csv), (args.json, lambda fh: fh.write(text))):

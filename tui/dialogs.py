@@ -3,7 +3,6 @@ of `SmoothSynthApp` (tui.app), which holds the state they read."""
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 from textual.app import SystemCommand
@@ -51,13 +50,10 @@ class Dialogs:
     def export_csv(self, path: Path) -> None:
         """Write the shown pool's candidates (CSV_COLUMNS) to `path`, atomically."""
         from engine.atomic import atomic_open
-        from engine.pool import CSV_COLUMNS
 
         try:
             with atomic_open(path, newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
-                w.writeheader()
-                w.writerows(self.pool.csv_rows())
+                self.pool.write_csv(fh)
         except OSError as exc:
             self.notify(f"{path}: cannot write ({exc.strerror or exc})", severity="error", markup=False)
             return

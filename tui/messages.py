@@ -35,14 +35,15 @@ class RunProgress(Message):
 
 
 class PoolReady(Message):
-    """A run finished: its synthesized `pool`, its `points` (the curve) and `settings`."""
+    """A run finished: its synthesized `pool`, its `settings` and its `wall` time (s, the curve
+    load and generator included)."""
 
-    def __init__(self, run_id: int, pool, points, settings: RunSettings) -> None:
+    def __init__(self, run_id: int, pool, settings: RunSettings, wall: float) -> None:
         super().__init__()
         self.run_id = run_id
         self.pool = pool
-        self.points = points
         self.settings = settings
+        self.wall = wall
 
 
 class RefineReady(Message):
