@@ -78,7 +78,7 @@ MAX_LINK_RATIO = 25.0
 LIMIT = 3.9  # canonical coordinate bound (tokens cover [-4, 4])
 COARSE_LIMIT = (3.95, 4.2)  # the pre-screen's bound for a (closed, open) coarse motion
 CLOSED_MIN = 0.3  # closed fraction window per type and chunk: [0.3, 0.7]
-MAX_BATCH = 1024  # candidates per simulator call (bounds memory: 1024 x 46 KB of poses)
+MAX_BATCH = 1024  # candidates per simulator call (bounds memory: 1024 x 5.8 KB of coupler path)
 
 PRIOR_WEIGHT = 200  # candidates' worth of trust in ACCEPTANCE
 # first spawn_key element of the training / validation / tuning-split seeds (disjoint streams)
@@ -305,7 +305,8 @@ def _postprocess(poses, n_valid, closed, joints, coupler, min_valid, min_rms, li
                  limit_open, final, ops_closed, ops_open, reason, out_joints, out_curve, out_ctrl):
     """Rejection rules and canonicalization of m simulated mechanisms.
 
-    poses (m, T, n, 2), n_valid (m,), closed (m,), joints (m, n, 2). Writes reason (m,) codes
+    poses (m, T, k, 2) with the coupler path in column `coupler`, n_valid (m,), closed (m,),
+    joints (m, n, 2). Writes reason (m,) codes
     (_OK ...), and for final runs that pass: out_joints (m, 8, 2) canonical joints, out_curve
     (m, T, 2) canonical curve, out_ctrl (m, 64, 2) its B-spline control points (ops_closed,
     ops_open: `fit_operators`).
@@ -385,9 +386,9 @@ def _simulate_type(rng, t: int, m: int, rejected: dict, want_curve: bool, params
     dummy = np.zeros((1, 1, 2))
     ops_c, ops_o = fit_operators(True), fit_operators(False)
     if mm:  # coarse pre-screen
-        coarse = simulate_batch(name, joints, COARSE_STEPS, check=False)
+        coarse = simulate_batch(name, joints, COARSE_STEPS, check=False, coupler_only=True)
         reason = np.empty(mm, np.int64)
-        _postprocess(coarse.poses, coarse.n_valid, coarse.closed, joints, info.coupler,
+        _postprocess(coarse.poses, coarse.n_valid, coarse.closed, joints, 0,
                      MIN_COARSE_VALID, MIN_COARSE_RMS, *COARSE_LIMIT, False, ops_c, ops_o,
                      reason, dummy, dummy, dummy)
         for c in (_MOTION, _NONFINITE, _SMALL, _RANGE):
@@ -405,12 +406,12 @@ def _simulate_type(rng, t: int, m: int, rejected: dict, want_curve: bool, params
         out["curve"] = np.zeros((0, STEPS, 2))
     if not mm:
         return out
-    sim = simulate_batch(name, joints, STEPS, check=False)
+    sim = simulate_batch(name, joints, STEPS, check=False, coupler_only=True)  # pose column 0
     reason = np.empty(mm, np.int64)
     cj = np.full((mm, MAX_JOINTS, 2), np.nan)
     curve = np.full((mm, STEPS, 2), np.nan)
     ctrl = np.empty((mm, K_CTRL, 2))
-    _postprocess(sim.poses, sim.n_valid, sim.closed, joints, info.coupler, MIN_VALID, MIN_RMS,
+    _postprocess(sim.poses, sim.n_valid, sim.closed, joints, 0, MIN_VALID, MIN_RMS,
                  LIMIT, LIMIT, True, ops_c, ops_o, reason, cj, curve, ctrl)
     for c in range(1, 6):
         rejected[_KERNEL_REASONS[c]] += int(np.sum(reason == c))

@@ -37,7 +37,7 @@ def _scores(target: np.ndarray, type_idx: np.ndarray, joints: np.ndarray, invari
     for t in np.unique(type_idx):
         rows = np.flatnonzero(type_idx == t)
         n = int(tk.N_JOINTS[t])
-        res = simulate_batch(TYPES[t], joints[rows, :n].astype(np.float64))
+        res = simulate_batch(TYPES[t], joints[rows, :n].astype(np.float64), coupler_only=True)
         moves = res.n_valid >= 4
         valid[rows] = moves
         if moves.any():
