@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.pipeline import DTW_MODES, GENERATORS, synthesize
+from engine.pipeline import DTW_MODES, GENERATORS, MIN_POSES, synthesize
 from engine.selection import PRESETS, select, weights_for
 
 __all__ = ["ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyMismatch", "StudyResult",
@@ -271,6 +271,8 @@ def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, gener
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     seed = int(seed)
+    if isinstance(steps, bool) or int(steps) != steps or steps < MIN_POSES:
+        raise ValueError(f"steps must be an integer >= {MIN_POSES}, got {steps!r}")
     vs = load_valset(valset)
     n_total = len(vs["curve"])
     if isinstance(samples, bool) or int(samples) != samples or not 1 <= samples <= n_total:

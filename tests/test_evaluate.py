@@ -197,6 +197,15 @@ def test_subset_of_strategies_and_bad_arguments(study, gen, valset, tmp_path):
             run_study(tmp_path / "bad", **{"generator": gen, "valset": valset, **kw})
 
 
+@pytest.mark.parametrize("steps", [3, 360.5, True])
+def test_bad_steps_fail_before_any_work(gen, valset, tmp_path, steps):
+    """A bad `steps` is a ValueError up front, not one error record per sample."""
+    with pytest.raises(ValueError, match="steps must be an integer"):
+        run_study(tmp_path / "bad", samples=2, generator=gen, workers=1, valset=valset,
+                  steps=steps)
+    assert not (tmp_path / "bad").exists()
+
+
 def test_headlines_against_the_paper():
     rows = []
     for (s, c), (d, _, l, _) in PAPER_TABLE1.items():
