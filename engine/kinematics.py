@@ -25,8 +25,9 @@ from engine.topologies import OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, O
 
 # parameter columns per op (float64 rows of 6)
 _NEWTON_ITERS = 40
-_RRRP_MIN, _RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
-_RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
+RRRP_MIN, RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
+RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
+N_PARAMS = (2, 2, 2, 0, 4, 5)  # op_params columns each opcode uses (OP_CRANK .. OP_SLOT)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -77,6 +78,88 @@ def op_params(ops, block_pairs, init):
         a, b = block_pairs[q, 0], block_pairs[q, 1]
         blen[q] = np.hypot(init[a, 0] - init[b, 0], init[a, 1] - init[b, 1])
     return p, blen
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def triangle_signs(triangles, init):
+    """(t,) sign of each ternary link's area at the initial pose init (n_internal, 2)."""
+    out = np.empty(triangles.shape[0])
+    for q in range(triangles.shape[0]):
+        i0, i1, i2 = triangles[q, 0], triangles[q, 1], triangles[q, 2]
+        out[q] = np.sign((init[i1, 0] - init[i0, 0]) * (init[i2, 1] - init[i0, 1])
+                         - (init[i1, 1] - init[i0, 1]) * (init[i2, 0] - init[i0, 0]))
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, fields):
+    """Fill a fused kernel's state st (n_fields * L,) with mechanisms start .. start+n_lanes-1
+    of inits (N, n_internal, 2) at their initial pose, lane l allowed nmax[l] steps.
+
+    fields: the type's layout (`engine.kinematics_codegen.field_map`). Lanes with not ok[i]
+    or no steps stay zero (not alive). Returns the largest step limit of a live lane.
+    """
+    L = st.shape[0] // fields[0]
+    n_ops, n_tri = ops.shape[0], triangles.shape[0]
+    g0 = 3 + n_ops + n_tri
+    st[:] = 0.0
+    top = 0
+    for l in range(n_lanes):
+        i = start + l
+        if not ok[i] or nmax[l] <= 0:
+            continue
+        top = max(top, nmax[l])
+        for j in range(inits.shape[1]):
+            st[2 * j * L + l], st[(2 * j + 1) * L + l] = inits[i, j, 0], inits[i, j, 1]
+        pr, _ = op_params(ops, block_pairs, inits[i])
+        for o in range(n_ops):
+            for k in range(N_PARAMS[ops[o, 0]]):
+                st[(fields[3 + o] + k) * L + l] = pr[o, k]
+        ts = triangle_signs(triangles, inits[i])
+        for q in range(n_tri):
+            st[fields[3 + n_ops + q] * L + l] = ts[q]
+        for m in range(g0, fields.shape[0], 2):  # the last two poses: both the initial one
+            t, base = fields[m], fields[m + 1]
+            for c in range(2):
+                st[(base + c) * L + l] = inits[i, t, c]
+                st[(base + 2 + c) * L + l] = inits[i, t, c]
+        st[fields[1] * L + l] = 1.0
+        st[fields[2] * L + l] = nmax[l]
+    return top
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def finish_block(poses, inits, ok, out_idx, start, n_lanes, nf, nb, bwd, n_valid, n_back,
+                 closed):
+    """Assemble the output rows of mechanisms start .. start+n_lanes-1 in crank-angle order.
+
+    On entry poses[i, 1 : nf[l] + 1] (i = start + l) holds lane l's forward run and
+    bwd[l, : nb[l]] its backward run (pose 1 first; nb[l] is ignored when nf[l] reached
+    the full turn). Writes the initial pose (joints out_idx (k,) of inits[i]), moves the
+    forward run up by the backward count, puts the backward run reversed in front and NaN
+    after the last pose, NaN throughout for rows with not ok[i]; fills n_valid, n_back and
+    closed (N,) at those rows.
+    """
+    steps, n_out = poses.shape[1], out_idx.shape[0]
+    for l in range(n_lanes):
+        i = start + l
+        if not ok[i]:
+            poses[i, :, :, :] = np.nan
+            continue
+        f = nf[l]
+        b = nb[l] if f < steps - 1 else 0
+        for j in range(n_out):
+            poses[i, 0, j, 0], poses[i, 0, j, 1] = inits[i, out_idx[j], 0], inits[i, out_idx[j], 1]
+        if b > 0:
+            for r in range(f, -1, -1):  # the initial pose and the forward run move up by b
+                for j in range(n_out):
+                    poses[i, b + r, j, 0], poses[i, b + r, j, 1] = poses[i, r, j, 0], poses[i, r, j, 1]
+            for r in range(b):  # then the backward run, reversed, in front
+                for j in range(n_out):
+                    poses[i, r, j, 0] = bwd[l, b - 1 - r, j, 0]
+                    poses[i, r, j, 1] = bwd[l, b - 1 - r, j, 1]
+        n_valid[i], n_back[i], closed[i] = b + 1 + f, b, f == steps - 1
+        poses[i, b + 1 + f:, :, :] = np.nan  # the caller need not pre-fill
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -216,7 +299,7 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
                 perp = ux * wy - uy * wx
                 frac = ((pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy) / el
-                ok[l] = ok[l] & (rad * rad >= perp * perp) & (frac >= _RRRP_MIN) & (frac <= _RRRP_MAX)
+                ok[l] = ok[l] & (rad * rad >= perp * perp) & (frac >= RRRP_MIN) & (frac <= RRRP_MAX)
         elif op == OP_SLOT:
             for l in range(L):
                 h, el = params[i, 0, l], params[i, 2, l]
@@ -243,7 +326,7 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 ux, uy = (pos[t, 0, l] - pos[a, 0, l]) / el, (pos[t, 1, l] - pos[a, 1, l]) / el
                 slide = dx * ux + dy * uy
                 d2 = dx * dx + dy * dy
-                ok[l] = ok[l] & (d2 > 0.0) & (h * h <= d2) & (abs(slide - s0) <= _RRPR_TRAVEL * el)
+                ok[l] = ok[l] & (d2 > 0.0) & (h * h <= d2) & (abs(slide - s0) <= RRPR_TRAVEL * el)
         elif op == OP_BLOCK:
             n_int = pos.shape[0]
             lp = np.empty((n_int, 2))
@@ -341,11 +424,7 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
             init[j, 0, l], init[j, 1, l] = inits[i, j, 0], inits[i, j, 1]
             sc = max(sc, abs(inits[i, j, 0] - inits[i, 0, 0]), abs(inits[i, j, 1] - inits[i, 0, 1]))
         scale[l] = sc
-        for q in range(n_tri):
-            i0, i1, i2 = triangles[q, 0], triangles[q, 1], triangles[q, 2]
-            tri_sign[q, l] = np.sign(
-                (inits[i, i1, 0] - inits[i, i0, 0]) * (inits[i, i2, 1] - inits[i, i0, 1])
-                - (inits[i, i1, 1] - inits[i, i0, 1]) * (inits[i, i2, 0] - inits[i, i0, 0]))
+        tri_sign[:, l] = triangle_signs(triangles, inits[i])
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
                    init, cos_t, sin_t, 1.0, n_max, alive, poses, start, 1, out_idx)
@@ -357,32 +436,8 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
     bwd = np.empty((L, steps - 1, n_out, 2))
     nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
                    init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, out_idx)
-    for l in range(L):
-        i = start + l
-        if i >= N:
-            break
-        if not alive[l]:
-            poses[i, :, :, :] = np.nan
-            continue
-        b = nb[l] if back_alive[l] else 0
-        n_valid[i] = b + 1 + nf[l]
-        n_back[i] = b
-        closed[i] = nf[l] == steps - 1
-        for j in range(n_out):
-            poses[i, 0, j, 0], poses[i, 0, j, 1] = inits[i, out_idx[j], 0], inits[i, out_idx[j], 1]
-        if b == 0:
-            continue
-        for r in range(nf[l], -1, -1):  # the initial pose and the forward run move up by b
-            for j in range(n_out):
-                poses[i, b + r, j, 0], poses[i, b + r, j, 1] = poses[i, r, j, 0], poses[i, r, j, 1]
-        for r in range(b):  # then the backward run, reversed, in front
-            for j in range(n_out):
-                poses[i, r, j, 0] = bwd[l, b - 1 - r, j, 0]
-                poses[i, r, j, 1] = bwd[l, b - 1 - r, j, 1]
-    for l in range(L):  # NaN past each row's last pose (the caller need not pre-fill)
-        i = start + l
-        if i < N and alive[l]:
-            poses[i, n_valid[i]:, :, :] = np.nan
+    finish_block(poses, inits, ok, out_idx, start, min(L, N - start), nf, nb, bwd, n_valid,
+                 n_back, closed)
 
 
 LANES = 32

@@ -1,7 +1,13 @@
 """Forward kinematics of the 24 types: `simulate` one mechanism, `simulate_batch` many.
 
-The kernels live in `engine.kinematics`; this module turns joints into the solver's internal
-pose (adding the RRRP slider pin) and wraps results in frozen dataclasses.
+The kernels live in `engine.kinematics` (the generic plan interpreter, every type) and
+`engine.kinematics_generated` (a fused kernel per type without a Newton block, generated from
+its plan, bit-identical to the generic one and about twice as fast); this module turns
+joints into the solver's internal pose (adding the RRRP slider pin), picks the kernel and
+wraps results in frozen dataclasses. A batch of at least FUSED_MIN_BATCH mechanisms runs on
+the fused kernel; smaller ones (single motions, candidate pools) on the generic kernel, which
+is as fast at that size and spares each type's first call its own compilation (seconds,
+once per machine: numba caches it).
 """
 
 from __future__ import annotations
@@ -12,8 +18,12 @@ from functools import lru_cache
 import numpy as np
 
 from engine.kinematics import simulate_many
+from engine.kinematics_generated import KERNELS as FUSED
 from engine.mechanism import Mechanism, MechanismError, validate
 from engine.topologies import get_plan, get_topology
+
+
+FUSED_MIN_BATCH = 256
 
 
 @dataclass(frozen=True)
@@ -137,13 +147,16 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
 
 
 def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
-                   check: bool = True, coupler_only: bool = False) -> BatchMotion:
+                   check: bool = True, coupler_only: bool = False,
+                   fused: bool | None = None) -> BatchMotion:
     """Simulate N mechanisms of one type in one parallel numba call.
 
     joints: (N, n, 2) float64, user units. Rows that fail validation get n_valid 0 (no
     exception). check=False skips the per-row validation (the caller guarantees distinct,
     finite joints), which matters for data generation. coupler_only=True records only the
     coupler joint (a fifth of the output for a four-bar: faster when only paths are needed).
+    fused: run the type's fused kernel (True), the generic one (False), or choose by batch
+    size (None: fused from FUSED_MIN_BATCH rows); the results are identical.
     """
     try:
         n = get_topology(mech_type).n_joints
@@ -159,7 +172,14 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     ids = (get_topology(mech_type).coupler,) if coupler_only else tuple(range(n))
     poses = np.empty((joints.shape[0], steps, len(ids), 2))  # the kernel writes every element
     cos_t, sin_t = _angle_table(steps)
-    n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
-                                            plan.triangles, np.ascontiguousarray(inits), ok,
-                                            cos_t, sin_t, np.array(ids, np.int64), poses)
+    inits, out_idx = np.ascontiguousarray(inits), np.array(ids, np.int64)
+    if fused is None:
+        fused = joints.shape[0] >= FUSED_MIN_BATCH
+    if fused and mech_type in FUSED:
+        n_valid, n_back, closed = FUSED[mech_type](plan.ops, plan.block_pairs, plan.triangles,
+                                                   inits, ok, cos_t, sin_t, out_idx, poses)
+    else:
+        n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
+                                                plan.triangles, inits, ok, cos_t, sin_t,
+                                                out_idx, poses)
     return BatchMotion(mech_type, poses, n_valid, n_back, closed, ids)

@@ -386,7 +386,8 @@ def _simulate_type(rng, t: int, m: int, rejected: dict, want_curve: bool, params
     dummy = np.zeros((1, 1, 2))
     ops_c, ops_o = fit_operators(True), fit_operators(False)
     if mm:  # coarse pre-screen
-        coarse = simulate_batch(name, joints, COARSE_STEPS, check=False, coupler_only=True)
+        coarse = simulate_batch(name, joints, COARSE_STEPS, check=False, coupler_only=True,
+                                fused=True)
         reason = np.empty(mm, np.int64)
         _postprocess(coarse.poses, coarse.n_valid, coarse.closed, joints, 0,
                      MIN_COARSE_VALID, MIN_COARSE_RMS, *COARSE_LIMIT, False, ops_c, ops_o,
@@ -406,7 +407,8 @@ def _simulate_type(rng, t: int, m: int, rejected: dict, want_curve: bool, params
         out["curve"] = np.zeros((0, STEPS, 2))
     if not mm:
         return out
-    sim = simulate_batch(name, joints, STEPS, check=False, coupler_only=True)  # pose column 0
+    sim = simulate_batch(name, joints, STEPS, check=False, coupler_only=True,
+                         fused=True)  # pose column 0
     reason = np.empty(mm, np.int64)
     cj = np.full((mm, MAX_JOINTS, 2), np.nan)
     curve = np.full((mm, STEPS, 2), np.nan)

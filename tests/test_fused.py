@@ -1,0 +1,93 @@
+"""The fused per-type kernels (engine.kinematics_generated) against the generic kernel."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import engine.simulation as simulation
+from engine.kinematics_codegen import TARGET, generate, generated_types
+from engine.kinematics_generated import KERNELS
+from engine.simulation import FUSED_MIN_BATCH, simulate_batch
+from engine.topologies import TYPES, get_plan, get_topology
+
+REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
+NEWTON = ("Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2")
+
+
+@pytest.fixture(scope="module")
+def ref():
+    if not REF.exists():
+        pytest.fail(f"reference data missing: {REF}")
+    with np.load(REF) as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_generated_file_is_current():
+    assert TARGET.read_text() == generate(), "run: python -m engine.kinematics_codegen"
+
+
+def test_every_type_without_a_newton_block_has_a_fused_kernel():
+    assert set(generated_types()) == set(TYPES) - set(NEWTON)
+    assert set(KERNELS) == set(generated_types())
+    assert len(KERNELS) == 18
+
+
+def _mechanisms(ref, name: str, seed: int) -> np.ndarray:
+    """The reference mechanisms of a type, perturbed copies of them (many lock, some do not
+    assemble) and random ones, plus a row with coincident joints and one with a NaN."""
+    n = get_topology(name).n_joints
+    base = np.stack([ref["joints"][i][:n] for i in range(len(ref["type"])) if ref["type"][i] == name])
+    rng = np.random.default_rng(seed)
+    size = np.abs(base - base[:, :1]).max()
+    perturbed = np.repeat(base, 12, axis=0)
+    perturbed = perturbed + rng.normal(0.0, 0.15 * size, perturbed.shape)
+    random = rng.uniform(-1.0, 1.0, (23, n, 2))
+    bad = base[:2].copy()
+    bad[0, 1] = bad[0, 0]
+    bad[1, 3, 0] = np.nan
+    return np.concatenate([base, perturbed, random, bad])
+
+
+@pytest.mark.parametrize("name", generated_types())
+def test_fused_equals_generic(ref, name):
+    joints = _mechanisms(ref, name, seed=TYPES.index(name))
+    for coupler_only in (False, True):
+        a = simulate_batch(name, joints, coupler_only=coupler_only, fused=False)
+        b = simulate_batch(name, joints, coupler_only=coupler_only, fused=True)
+        np.testing.assert_array_equal(a.poses, b.poses)  # bit for bit, NaN where NaN
+        np.testing.assert_array_equal(a.n_valid, b.n_valid)
+        np.testing.assert_array_equal(a.n_backward, b.n_backward)
+        np.testing.assert_array_equal(a.closed, b.closed)
+    # the sample exercises both runs: full turns, and motions that lock both ways
+    assert a.closed.any() and (~a.closed & (a.n_backward > 0)).any()
+    assert (a.n_valid == 0).sum() >= 2
+
+
+def test_fused_other_step_counts(ref):
+    joints = _mechanisms(ref, "Watt1T2A2", seed=5)
+    for steps in (37, 720):
+        a = simulate_batch("Watt1T2A2", joints, steps, fused=False)
+        b = simulate_batch("Watt1T2A2", joints, steps, fused=True)
+        np.testing.assert_array_equal(a.poses, b.poses)
+        np.testing.assert_array_equal(a.n_valid, b.n_valid)
+
+
+def test_batch_size_picks_the_kernel(monkeypatch):
+    calls = []
+    real = simulation.FUSED["RRRR"]
+
+    def spy(*args):
+        calls.append(args[3].shape[0])
+        return real(*args)
+
+    monkeypatch.setitem(simulation.FUSED, "RRRR", spy)
+    joints = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
+    simulate_batch("RRRR", np.repeat(joints[None], FUSED_MIN_BATCH - 1, axis=0))
+    assert calls == []
+    res = simulate_batch("RRRR", np.repeat(joints[None], FUSED_MIN_BATCH, axis=0))
+    assert calls == [FUSED_MIN_BATCH] and res.closed.all()
+    simulate_batch("Steph2T1A1", np.zeros((FUSED_MIN_BATCH, 8, 2)))  # no fused kernel: generic
+    assert get_plan("Steph2T1A1").block_joints.size > 0 and calls == [FUSED_MIN_BATCH]
