@@ -29,6 +29,7 @@ from engine.metrics import (
 )
 from engine.selection import PRESETS, Weights, pareto_front, scores, select, weights_for
 from engine.pool import Candidate, Pool
+from engine.model.generator import load_generator
 from engine.pipeline import get_generator, synthesize
 from engine.sampling import AFFINE_GRID, CRANK_GRID, DENSE_GRID, GridPoint
 from engine.simulation import BatchMotion, Motion, simulate, simulate_batch
@@ -42,6 +43,6 @@ __all__ = [
     "dtw", "dtw_batch", "dtw_align", "Smoothness", "smoothness", "smoothness_batch",
     "smoothness_loss", "speed_profile", "speed_metric", "sparc", "transmission_angle",
     "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
-    "synthesize", "get_generator", "Pool", "Candidate", "GridPoint", "AFFINE_GRID", "CRANK_GRID",
+    "synthesize", "get_generator", "load_generator", "Pool", "Candidate", "GridPoint", "AFFINE_GRID", "CRANK_GRID",
     "DENSE_GRID",
 ]

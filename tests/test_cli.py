@@ -77,3 +77,17 @@ def test_cli_bad_input_exits_2_one_line_no_output(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tui.cli", "simulate", str(tmp_path / "none.json")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "no such file" in proc.stderr
+
+
+@pytest.mark.parametrize("content", [b"not a model at all", b""])
+def test_select_with_a_file_that_is_not_a_model(tmp_path, content):
+    bad = tmp_path / "weights.pt"
+    bad.write_bytes(content)
+    proc = subprocess.run([sys.executable, "-m", "tui.cli", "select", "sample_curves/fourbar_crank_rocker.csv",
+                           "--model", str(bad)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "weights.pt: not a smoothsynth model file" in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "tui.cli", "select", "sample_curves/fourbar_crank_rocker.csv",
+                           "--model", str(tmp_path / "missing.pt")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "missing.pt" in proc.stderr and "Traceback" not in proc.stderr

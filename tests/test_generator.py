@@ -79,6 +79,13 @@ def test_greedy_deterministic(gen):
     assert all(np.array_equal(x.tokens, y.tokens) for x, y in zip(a, b))
 
 
+def test_engine_load_generator_returns_the_shipped_model():
+    g = engine.load_generator()
+    assert isinstance(g, Generator) and g.record["step"] > 0
+    ms = g.generate(_ellipse(), 4, temperature=0.0, seed=0)
+    assert len(ms) == 4 and all(m.mech_type in engine.TYPES for m in ms)
+
+
 def test_missing_weights_file_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no trained generator"):
         load_generator(tmp_path / "none.pt")

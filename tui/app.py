@@ -177,12 +177,7 @@ class SmoothSynthApp(Dialogs, App):
             gen = get_retrieval(progress=progress)
         elif gen is None:
             self.post_message(RunProgress(run_id, f"loading generator {settings.generator}"))
-            try:
-                gen = get_generator(spec)
-            except FileNotFoundError:
-                raise
-            except Exception as exc:
-                raise ValueError(f"{spec}: not a smoothsynth model file ({type(exc).__name__})") from exc
+            gen = get_generator(spec)  # FileNotFoundError / ModelFileError: one line in the UI
         if worker.is_cancelled:
             return
         self.post_message(RunProgress(run_id, f"synthesizing ({settings.strategy})"))

@@ -146,15 +146,13 @@ def _evaluate(args) -> int:
     settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
                 "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
     try:
+        from engine.model.train import ModelFileError
         from engine.pipeline import get_generator
 
         if args.generator == "model":
             get_generator(args.model)  # a missing or broken file: one line, before any work
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, ModelFileError) as exc:
         return fail(exc)
-    except Exception as exc:  # torch/pickle errors of any kind
-        return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
-                    f"({type(exc).__name__}: {str(exc).split('. ')[0][:120]})")
     from rich.console import Console
 
     console = Console()
@@ -379,14 +377,12 @@ def _select(args) -> int:
             return fail("--model applies to --generator model only")
         gen = _retrieval_generator()
     else:
+        from engine.model.train import ModelFileError
+
         try:
             gen = get_generator(args.model)
-        except FileNotFoundError as exc:
+        except (FileNotFoundError, ModelFileError) as exc:
             return fail(exc)
-        except Exception as exc:  # a file that is not a model: torch/pickle errors of any kind
-            first = str(exc).split(". ")[0][:120]
-            return fail(f"{args.model or 'engine/data/generator.pt'}: not a smoothsynth model file "
-                        f"({type(exc).__name__}: {first})")
     try:
         pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
                           weights=args.weight, alpha=args.alpha, mech_type=mech_type,

@@ -176,9 +176,18 @@ class _DecoderLayer(nn.Module):
         self.ff = _FeedForward(d, cfg.d_ff, cfg.dropout)
         self.drop = nn.Dropout(cfg.dropout)
 
-    def forward(self, x, mem_k, mem_v):
+    def forward(self, x, mem_k, mem_v, self_kv=None, t: int = 0):
+        """x (B, T, d) -> (B, T, d), causal over T. With self_kv = (K, V) cache tensors
+        (B, H, max_len, dh), x is the single position t (T = 1): its keys and values are
+        written at t and it attends to positions 0 .. t."""
         h = self.ln1(x)
-        x = x + self.drop(self.self_attn(h, causal=True))
+        if self_kv is None:
+            a = self.self_attn(h, causal=True)
+        else:
+            sk, sv = self_kv
+            sk[:, :, t:t + 1], sv[:, :, t:t + 1] = self.self_attn.project_kv(h)
+            a = self.self_attn.attend(h, sk[:, :, :t + 1], sv[:, :, :t + 1])
+        x = x + self.drop(a)
         x = x + self.drop(self.cross_attn.attend(self.ln2(x), mem_k, mem_v))
         return x + self.drop(self.ff(self.ln3(x)))
 
@@ -302,13 +311,6 @@ class MechTransformer(nn.Module):
             raise ValueError(f"cache full (max_len {self.config.max_len})")
         x = self.tok_emb(tokens_t).unsqueeze(1) + self.dec_pos[:, t:t + 1]
         for i, layer in enumerate(self.dec_layers):
-            att = layer.self_attn
-            h = layer.ln1(x)
-            k, v = att.project_kv(h)
-            cache.self_k[i][:, :, t:t + 1] = k
-            cache.self_v[i][:, :, t:t + 1] = v
-            x = x + att.attend(h, cache.self_k[i][:, :, :t + 1], cache.self_v[i][:, :, :t + 1])
-            x = x + layer.cross_attn.attend(layer.ln2(x), cache.cross_k[i], cache.cross_v[i])
-            x = x + layer.ff(layer.ln3(x))
+            x = layer(x, cache.cross_k[i], cache.cross_v[i], (cache.self_k[i], cache.self_v[i]), t)
         cache.pos = t + 1
         return self.head(self.dec_ln(x[:, 0])), cache

@@ -42,6 +42,7 @@ __all__ = [
     "CKPT_NAME",
     "MODEL_NAME",
     "evaluate",
+    "ModelFileError",
     "load_model",
     "lr_factor",
     "measure_throughput",
@@ -261,15 +262,28 @@ def save_model(model: MechTransformer, path, record: dict | None = None):
                   "record": dict(record or {})}, Path(path))
 
 
+class ModelFileError(ValueError):
+    """A file that exists but is not a smoothsynth model; the message is one line naming it."""
+
+
 def load_model(path) -> MechTransformer:
     """A `model.pt` (or a training `ckpt.pt`) -> MechTransformer in eval mode on the CPU; its
-    training record (if any) is `model.record`."""
-    obj = torch.load(Path(path), map_location="cpu", weights_only=True)
-    state = obj.get("state_dict", obj.get("model"))
-    if state is None or "config" not in obj:
-        raise ValueError(f"{path}: not a smoothsynth model file")
-    model = MechTransformer(ModelConfig.from_dict(obj["config"]))
-    model.load_state_dict(state)
+    training record (if any) is `model.record`. FileNotFoundError for a missing file,
+    ModelFileError for anything else that is not a model (torch and pickle errors included)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+        state = obj.get("state_dict", obj.get("model")) if isinstance(obj, dict) else None
+        if state is None or "config" not in obj:
+            raise ValueError("no model state or config")
+        model = MechTransformer(ModelConfig.from_dict(obj["config"]))
+        model.load_state_dict(state)
+    except Exception as exc:  # torch / pickle / shape errors of any kind
+        first = str(exc).split(". ")[0].splitlines()[0][:120] if str(exc) else ""
+        raise ModelFileError(f"{path}: not a smoothsynth model file "
+                             f"({type(exc).__name__}: {first})") from None
     model.record = obj.get("record", {})
     return model.eval()
 
