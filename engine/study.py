@@ -34,6 +34,7 @@ three strategies and conditions are recomputed from the file; the final tables
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -76,6 +77,20 @@ def load_valset(valset=None) -> dict:
     from engine.model import make_valset
 
     return make_valset.load() if valset is None else make_valset.load(valset)
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """Run the enclosed work with torch on one thread, as the study's workers do (so that
+    every backend computes the same numbers); the caller's setting is restored after."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def target_of(valset: dict, i: int) -> np.ndarray:

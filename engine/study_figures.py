@@ -30,6 +30,7 @@ from engine.study import (
     _check_strategies,
     _resolve,
     load_valset,
+    one_torch_thread,
     sample_pool,
     target_of,
 )
@@ -41,13 +42,15 @@ MARKS = {"curve": "C", "balanced": "B", "smooth": "S"}
 
 def strategy_view(pool, strategy: str) -> dict:
     """A strategy's subset of a combined pool: candidates, dtw, l_smooth, the Pareto front
-    (indices into the subset, by DTW) and preset -> pick index (within the subset)."""
+    (indices into the subset, by DTW), preset -> pick index (within the subset) and preset ->
+    the pick's speed profile s_t / s_bar."""
     cands = [c for c in pool.candidates if strategy == "combined" or c.strategy == strategy]
     d = np.asarray([c.dtw for c in cands], np.float64)
     l = np.asarray([c.l_smooth for c in cands], np.float64)
     picks = {p: int(select(d, l, weights_for(p))) for p in PRESETS} if cands else {}
+    speeds = {p: speed_profile(cands[j].trajectory) for p, j in picks.items()}
     return {"strategy": strategy, "candidates": cands, "dtw": d, "l_smooth": l,
-            "front": pareto_front(d, l), "picks": picks}
+            "front": pareto_front(d, l), "picks": picks, "speeds": speeds}
 
 
 def _text_figures(sample: int, views: list[dict], width: int, height: int) -> str:
@@ -75,8 +78,7 @@ def _text_figures(sample: int, views: list[dict], width: int, height: int) -> st
         plt.clear_figure()
         plt.plot_size(width, height)
         plt.theme("clear")
-        for p, j in v["picks"].items():
-            sp = speed_profile(v["candidates"][j].trajectory)
+        for p, sp in v["speeds"].items():
             plt.plot(np.linspace(0, 1, len(sp)).tolist(), sp.tolist(), label=p, marker=MARKS[p])
         plt.title(f"Speed profiles of the picks: sample {sample}, {s} pool")
         plt.xlabel("fraction of simulated arc")
@@ -85,8 +87,7 @@ def _text_figures(sample: int, views: list[dict], width: int, height: int) -> st
         plt.clear_figure()
         lines = [head]
         for p, j in v["picks"].items():
-            c = v["candidates"][j]
-            sp = speed_profile(c.trajectory)
+            c, sp = v["candidates"][j], v["speeds"][p]
             lines.append(f"  {MARKS[p]} {p:8s} id {c.id:3d} {c.strategy:6s} {describe(c.params):18s} {c.mech_type:7s}"
                          f" DTW {c.dtw:.3f}  L_smooth {c.l_smooth:.4f}  peak speed {sp.max():.2f} x mean")
         parts.append("\n".join(lines) + "\n\n" + obj.rstrip() + "\n\n" + spd.rstrip() + "\n")
@@ -115,8 +116,7 @@ def _png_figures(out: Path, sample: int, views: list[dict]) -> list[Path]:
                 ax.set_xlabel("DTW")
                 ax.set_ylabel("L_smooth")
             else:
-                for p, j in v["picks"].items():
-                    sp = speed_profile(v["candidates"][j].trajectory)
+                for p, sp in v["speeds"].items():
                     ax.plot(np.linspace(0, 1, len(sp)), sp, label=p)
                 ax.set_xlabel("fraction of simulated arc")
                 ax.set_ylabel("s_t / s_bar")
@@ -141,8 +141,6 @@ def make_figures(out_dir, sample: int, *, strategies=STUDY_STRATEGIES, generator
     Returns {"text": the text figures, "files": paths written, "png": None when PNGs were
     written, else why they were skipped}. ValueError for a bad sample or setting.
     """
-    import torch
-
     strategies = _check_strategies(strategies)
     vs = load_valset(valset)
     n = len(vs["curve"])
@@ -151,12 +149,8 @@ def make_figures(out_dir, sample: int, *, strategies=STUDY_STRATEGIES, generator
     sample = int(sample)
     gen, _ = _resolve(generator, model)
     params = {"seed": int(seed), "alpha": float(alpha), "dtw_mode": dtw_mode, "steps": int(steps)}
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)  # as in the study's workers: the same pool
-    try:
+    with one_torch_thread():  # as in the study's workers: the same pool
         pool = sample_pool(sample, target_of(vs, sample), params, gen)
-    finally:
-        torch.set_num_threads(before)
     views = [strategy_view(pool, s) for s in strategies]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import pickle
 
-from engine.study import compute_sample, target_of
+from engine.study import compute_sample, one_torch_thread, target_of
 
 _WORKER: dict = {}  # the worker process's generator, set once by _init_worker
 
@@ -43,15 +43,9 @@ def execute(backend, todo, vs, params, gen, workers, scheduler, report) -> str |
     """Compute the samples `todo`, calling report(record) for each as it finishes (in the
     order they finish); returns the Dask scheduler's address (None for local backends)."""
     if backend == "in-process":
-        import torch
-
-        before = torch.get_num_threads()
-        torch.set_num_threads(1)  # the workers' setting: the same numbers everywhere
-        try:
+        with one_torch_thread():  # the workers' setting: the same numbers everywhere
             for i in todo:
                 report(compute_sample(i, target_of(vs, i), params, gen))
-        finally:
-            torch.set_num_threads(before)
         return None
     gen_bytes = pickle.dumps(gen, protocol=pickle.HIGHEST_PROTOCOL)
     if backend == "process pool":

@@ -44,9 +44,10 @@ Seeds: chunk i of `stream(seed)` draws from SeedSequence(seed, spawn_key=(0, i))
 validation set (`engine.model.make_valset`) from spawn keys (1, i), a disjoint space for every
 seed. Results do not depend on the number of numba threads.
 
-Throughput (bench/bench_dataset.py): the simulator takes about three quarters of the time,
-half of it on the six Newton-solved types (~500 us per full motion, against 25-40 us for a
-dyad type). Under numba's OpenMP layer, its threads busy-wait between the simulator calls
+Throughput (bench/bench_dataset.py): the dyad types simulate on their fused kernels
+(`engine.kinematics_generated`, `fused=True` whatever the batch size); the six Newton-solved
+types, 12% of the samples, take about 56% of the CPU time (470-1130 us per kept sample,
+against 47-105 us for a dyad type). Under numba's OpenMP layer, its threads busy-wait between the simulator calls
 and slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue.
 """
 
