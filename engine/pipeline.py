@@ -143,9 +143,10 @@ def _resolve_generator(generator) -> Generator:
     raise TypeError(f"generator must be 'model' or a Generator, got {type(generator).__name__}")
 
 
-def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed):
-    """One batched decode of every grid point: (tokens, type_idx, joints canonical) per row,
-    rows in grid order (consecutive points with the same affine share one encoder input)."""
+def grid_batch(inp, grid):
+    """The decoder batch of a grid for one prepared curve (`prepare_curve`): (ctrl (C, 64, 2),
+    closed (C,), counts (C,), crank (R, 2) bins or None), R = len(grid) rows in grid order;
+    consecutive points with the same affine share one encoder input."""
     ctrls, counts, last = [], [], object()
     for gp in grid:
         if counts and gp.affine == last:
@@ -158,10 +159,16 @@ def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed):
     for i, gp in enumerate(grid):
         if gp.crank is not None:
             crank[i] = crank_bins(*gp.crank)
+    return (np.stack(ctrls), np.full(len(ctrls), inp.closed), np.array(counts),
+            crank if (crank >= 0).any() else None)
+
+
+def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed):
+    """One batched decode of every grid point: (tokens, type_idx, joints canonical) per row."""
+    ctrl, closed, counts, crank = grid_batch(inp, grid)
     tp = None if type_prefix is None else np.full(len(grid), type_prefix, np.int64)
-    return gen.decode(np.stack(ctrls), np.full(len(ctrls), inp.closed), np.array(counts),
-                      temperature=temperature, top_k=top_k, type_prefix=tp,
-                      crank_prefix=crank if (crank >= 0).any() else None, seed=seed)
+    return gen.decode(ctrl, closed, counts, temperature=temperature, top_k=top_k, type_prefix=tp,
+                      crank_prefix=crank, seed=seed)
 
 
 def _extra_metrics(traj, poses, mech_type, steps):
@@ -365,7 +372,9 @@ def _refine(pool: Pool, bound: float = REFINE_BOUND, max_evals: int = REFINE_EVA
         return REFINE_PENALTY if r is None else score_of(*r[:3])
 
     t0 = time.perf_counter()
-    f0 = objective(x0)
+    r0 = _evaluate(pool, t, c.joints.copy())  # the start (a pool candidate: it simulates)
+    n_evals = 1
+    f0 = REFINE_PENALTY if r0 is None else score_of(*r0[:3])
     simplex = np.vstack([x0, x0 + np.eye(x0.size) * (0.05 * size)])
     res = minimize(objective, x0, method="Nelder-Mead", bounds=list(zip(lo, hi)),
                    options={"maxfev": max_evals - 1, "initial_simplex": simplex, "adaptive": True,
@@ -376,7 +385,7 @@ def _refine(pool: Pool, bound: float = REFINE_BOUND, max_evals: int = REFINE_EVA
     if not improved:
         x_best, f_best = x0, f0
     j_best = x_best.reshape(shape)
-    r = _evaluate(pool, t, j_best)
+    r = _evaluate(pool, t, j_best) if improved else r0
     mech = Mechanism(t, j_best)
 
     def summary(mechanism, res_, score_):
@@ -386,7 +395,7 @@ def _refine(pool: Pool, bound: float = REFINE_BOUND, max_evals: int = REFINE_EVA
             "l_smooth": float(a * cv + (1 - a) * jh), "score": float(score_),
             "closed": closed, "trajectory": _ro(traj)})
 
-    before = summary(c.mechanism, _evaluate(pool, t, c.joints.copy()), f0)
+    before = summary(c.mechanism, r0, f0)
     return MappingProxyType({
         "candidate_id": c.id, "candidate_index": pool.selected_index, "method": "Nelder-Mead",
         "bound": bound, "max_evals": max_evals, "n_evals": n_evals,
