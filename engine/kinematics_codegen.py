@@ -113,7 +113,7 @@ def _op_lines(i: int, op: list[int]) -> list[str]:
     raise ValueError(f"op {kind} has no fused form")
 
 
-LANES = 8  # lanes per block: fewer concurrent output rows than the generic kernel's 32
+LANES = 8  # lanes per block: fewer output rows written at once than the generic kernel's 32 (faster)
 
 
 def generated_types() -> tuple[str, ...]:

@@ -18,7 +18,6 @@ from functools import lru_cache
 import numpy as np
 
 from engine.kinematics import simulate_many
-from engine.kinematics_generated import KERNELS as FUSED
 from engine.mechanism import Mechanism, MechanismError, validate
 from engine.topologies import get_plan, get_topology
 
@@ -146,6 +145,13 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
     return ok
 
 
+def _fused_kernel(mech_type: str):
+    """The type's fused kernel, or None (a Newton-block type); the module loads on first use."""
+    from engine.kinematics_generated import KERNELS
+
+    return KERNELS.get(mech_type)
+
+
 def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
                    check: bool = True, coupler_only: bool = False,
                    fused: bool | None = None) -> BatchMotion:
@@ -175,9 +181,10 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     inits, out_idx = np.ascontiguousarray(inits), np.array(ids, np.int64)
     if fused is None:
         fused = joints.shape[0] >= FUSED_MIN_BATCH
-    if fused and mech_type in FUSED:
-        n_valid, n_back, closed = FUSED[mech_type](plan.ops, plan.block_pairs, plan.triangles,
-                                                   inits, ok, cos_t, sin_t, out_idx, poses)
+    kernel = _fused_kernel(mech_type) if fused else None
+    if kernel is not None:
+        n_valid, n_back, closed = kernel(plan.ops, plan.block_pairs, plan.triangles, inits, ok,
+                                         cos_t, sin_t, out_idx, poses)
     else:
         n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
                                                 plan.triangles, inits, ok, cos_t, sin_t,

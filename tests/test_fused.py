@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import engine.simulation as simulation
+import engine.kinematics_generated as generated
 from engine.kinematics_codegen import TARGET, generate, generated_types
 from engine.kinematics_generated import KERNELS
 from engine.simulation import FUSED_MIN_BATCH, simulate_batch
@@ -77,13 +77,13 @@ def test_fused_other_step_counts(ref):
 
 def test_batch_size_picks_the_kernel(monkeypatch):
     calls = []
-    real = simulation.FUSED["RRRR"]
+    real = generated.KERNELS["RRRR"]
 
     def spy(*args):
         calls.append(args[3].shape[0])
         return real(*args)
 
-    monkeypatch.setitem(simulation.FUSED, "RRRR", spy)
+    monkeypatch.setitem(generated.KERNELS, "RRRR", spy)
     joints = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
     simulate_batch("RRRR", np.repeat(joints[None], FUSED_MIN_BATCH - 1, axis=0))
     assert calls == []
