@@ -1,6 +1,6 @@
 """Ship a training checkpoint: weights to engine/data/generator.pt, its record to generator.json.
 
-``python -m engine.model.export train_runs/gen1/ckpt.pt [--eval N]`` copies the weights (float32,
+``python -m engine.model.export train_runs/gen2/ckpt.pt [--eval N]`` copies the weights (float32,
 config, training record: command, steps, samples, wall time, data settings, loss history) and
 measures the quality figures of `engine.model.quality` on the first N validation curves; the
 figures go into both files' records.
@@ -22,15 +22,19 @@ from engine.model.make_valset import load as load_valset
 from engine.model.quality import evaluate
 from engine.model.train import load_model, save_model
 
-# How the shipped weights were made: train_runs/gen1.sh runs these in order (each resumes
-# bit-identically from train_runs/gen1/ckpt.pt; the schedule was extended twice, keeping the
-# 700 warmup steps of the first command).
+# How the shipped weights were made: train_runs/gen1.sh runs the first three in order (each
+# resumes bit-identically from train_runs/gen1/ckpt.pt; the schedule was extended twice,
+# keeping the 700 warmup steps of the first command), then train_runs/gen2.sh the last two
+# (gen1's step-20,000 checkpoint copied and trained on under a 30,000-step schedule).
 COMMANDS = (
     "python -m engine.model.train train_runs/gen1 --steps 14000 --stop-at 9000 --batch-size 256 "
     "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
     "python -m engine.model.train train_runs/gen1 --steps 24000 --warmup 700 --stop-at 10000 "
     "--batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
     "python -m engine.model.train train_runs/gen1 --steps 20000 --warmup 700 --batch-size 256 "
+    "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
+    "mkdir -p train_runs/gen2 && cp train_runs/gen1/ckpt.pt train_runs/gen2/ckpt.pt",
+    "python -m engine.model.train train_runs/gen2 --steps 30000 --warmup 700 --batch-size 256 "
     "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
 )
 
