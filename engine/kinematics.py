@@ -97,34 +97,50 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
     of inits (N, n_internal, 2) at their initial pose, lane l allowed nmax[l] steps.
 
     fields: the type's layout (`engine.kinematics_codegen.field_map`). Lanes with not ok[i]
-    or no steps stay zero (not alive). Returns the largest step limit of a live lane.
+    stay zero and, like lanes with no steps, do not run. Returns the largest step limit of a
+    live lane.
     """
     L = st.shape[0] // fields[0]
     n_ops, n_tri = ops.shape[0], triangles.shape[0]
-    g0 = 3 + n_ops + n_tri
+    p0 = 5  # fields: [n_fields, ALIVE, REACHED, NMAX, G0, params of each op, triangles, ...]
     st[:] = 0.0
-    top = 0
     for l in range(n_lanes):
         i = start + l
-        if not ok[i] or nmax[l] <= 0:
+        if not ok[i]:
             continue
-        top = max(top, nmax[l])
         for j in range(inits.shape[1]):
             st[2 * j * L + l], st[(2 * j + 1) * L + l] = inits[i, j, 0], inits[i, j, 1]
         pr, _ = op_params(ops, block_pairs, inits[i])
         for o in range(n_ops):
             for k in range(N_PARAMS[ops[o, 0]]):
-                st[(fields[3 + o] + k) * L + l] = pr[o, k]
+                st[(fields[p0 + o] + k) * L + l] = pr[o, k]
         ts = triangle_signs(triangles, inits[i])
         for q in range(n_tri):
-            st[fields[3 + n_ops + q] * L + l] = ts[q]
-        for m in range(g0, fields.shape[0], 2):  # the last two poses: both the initial one
+            st[fields[p0 + n_ops + q] * L + l] = ts[q]
+    return restart_lanes(st, inits, ok, start, n_lanes, nmax, fields)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def restart_lanes(st, inits, ok, start, n_lanes, nmax, fields):
+    """Put the lanes of a loaded state st back at their initial pose for another run, lane l
+    allowed nmax[l] steps (none: it does not run); the constants stay. Returns the largest
+    step limit of a live lane."""
+    L = st.shape[0] // fields[0]
+    top = 0
+    for l in range(L):
+        for f in range(1, 4):  # ALIVE, REACHED, NMAX
+            st[fields[f] * L + l] = 0.0
+        i = start + l
+        if l >= n_lanes or not ok[i] or nmax[l] <= 0:
+            continue
+        top = max(top, nmax[l])
+        for m in range(fields[4], fields.shape[0], 2):  # the last two poses: the initial one
             t, base = fields[m], fields[m + 1]
             for c in range(2):
                 st[(base + c) * L + l] = inits[i, t, c]
                 st[(base + 2 + c) * L + l] = inits[i, t, c]
         st[fields[1] * L + l] = 1.0
-        st[fields[2] * L + l] = nmax[l]
+        st[fields[3] * L + l] = nmax[l]
     return top
 
 

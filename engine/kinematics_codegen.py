@@ -37,7 +37,8 @@ given joints or the coupler alone; `_run_<type>` is one run of a block of LANES 
 import numpy as np
 from numba import njit, prange
 
-from engine.kinematics import RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes
+from engine.kinematics import (RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes,
+                               restart_lanes)
 
 LANES = {lanes}
 
@@ -140,15 +141,16 @@ def layout(name: str) -> dict[str, int]:
 
 
 def field_map(name: str) -> list[int]:
-    """The state layout as `engine.kinematics.load_lanes` reads it: [n_fields, ALIVE, NMAX,
-    then per op its first parameter field, then per triangle its field, then per branch-chosen
-    joint its joint index and its first (qx) field]."""
+    """The state layout as `engine.kinematics.load_lanes` / `restart_lanes` read it:
+    [n_fields, ALIVE, REACHED, NMAX, G0, then per op its first parameter field, then per
+    triangle its field, then from index G0 per branch-chosen joint its joint index and its
+    first (qx) field]."""
     plan = get_plan(name)
     f = layout(name)
-    ops = plan.ops.tolist()
-    out = [len(f), f["ALIVE"], f["NMAX"]]
-    out += [f[f"p{i}_0"] for i in range(len(ops))]
-    out += [f[f"t{q}"] for q in range(plan.triangles.shape[0])]
+    n_ops, n_tri = plan.ops.shape[0], plan.triangles.shape[0]
+    out = [len(f), f["ALIVE"], f["REACHED"], f["NMAX"], 5 + n_ops + n_tri]
+    out += [f[f"p{i}_0"] for i in range(n_ops)]
+    out += [f[f"t{q}"] for q in range(n_tri)]
     for t in _guessed(plan):
         out += [t, f[f"qx{t}"]]
     return out
@@ -242,8 +244,7 @@ def _type_source(name: str) -> str:
         f"        _run_{name}(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)",
         f"        nf = st[{f['REACHED']} * LANES:{f['REACHED'] + 1} * LANES].astype(np.int64)",
         "        nmax = steps - 1 - nf",
-        f"        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, "
-        f"FIELDS_{name})",
+        f"        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_{name})",
         "        bwd = np.empty((n_lanes, top) + poses.shape[2:])",
         f"        _run_{name}(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)",
         f"        nb = st[{f['REACHED']} * LANES:{f['REACHED'] + 1} * LANES].astype(np.int64)",
@@ -263,10 +264,11 @@ def generate() -> str:
 
 
 def main() -> int:
+    from engine.atomic import atomic_open
+
     text = generate()
-    tmp = TARGET.with_suffix(".py.tmp")
-    tmp.write_text(text)
-    tmp.replace(TARGET)
+    with atomic_open(TARGET) as fh:
+        fh.write(text)
     print(f"wrote {TARGET} ({len(text.splitlines())} lines, {len(generated_types())} types)")
     return 0
 

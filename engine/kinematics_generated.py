@@ -10,11 +10,12 @@ given joints or the coupler alone; `_run_<type>` is one run of a block of LANES 
 import numpy as np
 from numba import njit, prange
 
-from engine.kinematics import RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes
+from engine.kinematics import (RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes,
+                               restart_lanes)
 
 LANES = 8
 
-FIELDS_RRRR = np.array([24, 21, 23, 10, 12, 14, 16, 3, 17], np.int64)
+FIELDS_RRRR = np.array([24, 21, 22, 23, 9, 10, 12, 14, 16, 3, 17], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -119,7 +120,7 @@ def simulate_RRRR(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
         _run_RRRR(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[22 * LANES:23 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_RRRR)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_RRRR)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_RRRR(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[22 * LANES:23 * LANES].astype(np.int64)
@@ -127,7 +128,7 @@ def simulate_RRRR(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
     return n_valid, n_back, closed
 
 
-FIELDS_RRPR = np.array([24, 21, 23, 10, 12, 3, 17], np.int64)
+FIELDS_RRPR = np.array([24, 21, 22, 23, 7, 10, 12, 3, 17], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -228,7 +229,7 @@ def simulate_RRPR(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
         _run_RRPR(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[22 * LANES:23 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_RRPR)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_RRPR)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_RRPR(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[22 * LANES:23 * LANES].astype(np.int64)
@@ -236,7 +237,7 @@ def simulate_RRPR(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
     return n_valid, n_back, closed
 
 
-FIELDS_RRRP = np.array([28, 25, 27, 12, 14, 18, 20, 5, 21], np.int64)
+FIELDS_RRRP = np.array([28, 25, 26, 27, 9, 12, 14, 18, 20, 5, 21], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -343,7 +344,7 @@ def simulate_RRRP(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
         _run_RRRP(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[26 * LANES:27 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_RRRP)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_RRRP)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_RRRP(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[26 * LANES:27 * LANES].astype(np.int64)
@@ -351,7 +352,7 @@ def simulate_RRRP(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
     return n_valid, n_back, closed
 
 
-FIELDS_Steph1T1 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Steph1T1 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -509,7 +510,7 @@ def simulate_Steph1T1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
         _run_Steph1T1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Steph1T1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -517,7 +518,7 @@ def simulate_Steph1T1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
     return n_valid, n_back, closed
 
 
-FIELDS_Steph1T2 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Steph1T2 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -675,7 +676,7 @@ def simulate_Steph1T2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
         _run_Steph1T2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Steph1T2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -683,7 +684,7 @@ def simulate_Steph1T2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
     return n_valid, n_back, closed
 
 
-FIELDS_Steph1T3 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Steph1T3 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -841,7 +842,7 @@ def simulate_Steph1T3(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
         _run_Steph1T3(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T3)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Steph1T3)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Steph1T3(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -849,7 +850,7 @@ def simulate_Steph1T3(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out_
     return n_valid, n_back, closed
 
 
-FIELDS_Steph3T1A1 = np.array([34, 31, 33, 14, 16, 18, 20, 22, 3, 23, 5, 27], np.int64)
+FIELDS_Steph3T1A1 = np.array([34, 31, 32, 33, 10, 14, 16, 18, 20, 22, 3, 23, 5, 27], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -987,7 +988,7 @@ def simulate_Steph3T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, ou
         _run_Steph3T1A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[32 * LANES:33 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Steph3T1A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Steph3T1A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Steph3T1A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[32 * LANES:33 * LANES].astype(np.int64)
@@ -995,7 +996,7 @@ def simulate_Steph3T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, ou
     return n_valid, n_back, closed
 
 
-FIELDS_Steph3T2A1 = np.array([39, 36, 38, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
+FIELDS_Steph3T2A1 = np.array([39, 36, 37, 38, 12, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1146,7 +1147,7 @@ def simulate_Steph3T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, ou
         _run_Steph3T2A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[37 * LANES:38 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Steph3T2A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Steph3T2A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Steph3T2A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[37 * LANES:38 * LANES].astype(np.int64)
@@ -1154,7 +1155,7 @@ def simulate_Steph3T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, ou
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T1A1 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Watt1T1A1 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1315,7 +1316,7 @@ def simulate_Watt1T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T1A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T1A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T1A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T1A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -1323,7 +1324,7 @@ def simulate_Watt1T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T1A2 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Watt1T1A2 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1481,7 +1482,7 @@ def simulate_Watt1T1A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T1A2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T1A2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T1A2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T1A2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -1489,7 +1490,7 @@ def simulate_Watt1T1A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T2A1 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Watt1T2A1 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1650,7 +1651,7 @@ def simulate_Watt1T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T2A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T2A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T2A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T2A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -1658,7 +1659,7 @@ def simulate_Watt1T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T2A2 = np.array([42, 39, 41, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
+FIELDS_Watt1T2A2 = np.array([42, 39, 40, 41, 14, 16, 18, 20, 22, 24, 26, 28, 29, 30, 3, 31, 6, 35], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1816,7 +1817,7 @@ def simulate_Watt1T2A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T2A2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[40 * LANES:41 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T2A2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T2A2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T2A2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[40 * LANES:41 * LANES].astype(np.int64)
@@ -1824,7 +1825,7 @@ def simulate_Watt1T2A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T3A1 = np.array([37, 34, 36, 14, 16, 18, 20, 22, 24, 25, 3, 26, 6, 30], np.int64)
+FIELDS_Watt1T3A1 = np.array([37, 34, 35, 36, 12, 14, 16, 18, 20, 22, 24, 25, 3, 26, 6, 30], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1972,7 +1973,7 @@ def simulate_Watt1T3A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T3A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[35 * LANES:36 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T3A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T3A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T3A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[35 * LANES:36 * LANES].astype(np.int64)
@@ -1980,7 +1981,7 @@ def simulate_Watt1T3A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt1T3A2 = np.array([37, 34, 36, 14, 16, 18, 20, 22, 24, 25, 3, 26, 6, 30], np.int64)
+FIELDS_Watt1T3A2 = np.array([37, 34, 35, 36, 12, 14, 16, 18, 20, 22, 24, 25, 3, 26, 6, 30], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2125,7 +2126,7 @@ def simulate_Watt1T3A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt1T3A2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[35 * LANES:36 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T3A2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt1T3A2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt1T3A2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[35 * LANES:36 * LANES].astype(np.int64)
@@ -2133,7 +2134,7 @@ def simulate_Watt1T3A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt2T1A1 = np.array([39, 36, 38, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
+FIELDS_Watt2T1A1 = np.array([39, 36, 37, 38, 12, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2284,7 +2285,7 @@ def simulate_Watt2T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt2T1A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[37 * LANES:38 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T1A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T1A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt2T1A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[37 * LANES:38 * LANES].astype(np.int64)
@@ -2292,7 +2293,7 @@ def simulate_Watt2T1A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt2T1A2 = np.array([39, 36, 38, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
+FIELDS_Watt2T1A2 = np.array([39, 36, 37, 38, 12, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2440,7 +2441,7 @@ def simulate_Watt2T1A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt2T1A2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[37 * LANES:38 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T1A2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T1A2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt2T1A2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[37 * LANES:38 * LANES].astype(np.int64)
@@ -2448,7 +2449,7 @@ def simulate_Watt2T1A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt2T2A1 = np.array([39, 36, 38, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
+FIELDS_Watt2T2A1 = np.array([39, 36, 37, 38, 12, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2599,7 +2600,7 @@ def simulate_Watt2T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt2T2A1(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[37 * LANES:38 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T2A1)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T2A1)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt2T2A1(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[37 * LANES:38 * LANES].astype(np.int64)
@@ -2607,7 +2608,7 @@ def simulate_Watt2T2A1(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
     return n_valid, n_back, closed
 
 
-FIELDS_Watt2T2A2 = np.array([39, 36, 38, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
+FIELDS_Watt2T2A2 = np.array([39, 36, 37, 38, 12, 16, 18, 20, 22, 24, 26, 27, 3, 28, 5, 32], np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2755,7 +2756,7 @@ def simulate_Watt2T2A2(ops, block_pairs, triangles, inits, ok, cos_t, sin_t, out
         _run_Watt2T2A2(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)
         nf = st[37 * LANES:38 * LANES].astype(np.int64)
         nmax = steps - 1 - nf
-        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T2A2)
+        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_Watt2T2A2)
         bwd = np.empty((n_lanes, top) + poses.shape[2:])
         _run_Watt2T2A2(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)
         nb = st[37 * LANES:38 * LANES].astype(np.int64)
