@@ -43,6 +43,6 @@ __all__ = [
     "dtw", "dtw_batch", "dtw_align", "Smoothness", "smoothness", "smoothness_batch",
     "smoothness_loss", "speed_profile", "speed_metric", "sparc", "transmission_angle",
     "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
-    "synthesize", "get_generator", "load_generator", "Pool", "Candidate", "GridPoint", "AFFINE_GRID", "CRANK_GRID",
-    "DENSE_GRID",
+    "synthesize", "get_generator", "load_generator", "Pool", "Candidate", "GridPoint",
+    "AFFINE_GRID", "CRANK_GRID", "DENSE_GRID",
 ]

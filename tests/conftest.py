@@ -3,18 +3,30 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before any test imports torch
 
 
+REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
+
+
+@pytest.fixture(scope="session")
+def ref():
+    """The independent simulator's reference motions (shared/reference/README.md)."""
+    if not REF.exists():
+        pytest.fail(f"reference data missing: {REF}")
+    with np.load(REF) as data:
+        return {k: data[k] for k in data.files}
+
+
 @pytest.fixture(scope="module")
 def torch_one_thread():
     """Tiny models run fastest (and steadiest on a shared machine) on one torch thread."""
-    import torch
+    from engine.study import one_torch_thread
 
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+    with one_torch_thread():
+        yield

@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import engine.kinematics_generated as generated
 from engine.kinematics_codegen import TARGET, generate, generated_types
-from engine.kinematics_generated import KERNELS
 from engine.simulation import FUSED_MIN_BATCH, simulate_batch
 from engine.topologies import TYPES, get_plan, get_topology
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
 NEWTON = ("Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2")
-
-
-@pytest.fixture(scope="module")
-def ref():
-    if not REF.exists():
-        pytest.fail(f"reference data missing: {REF}")
-    with np.load(REF) as data:
-        return {k: data[k] for k in data.files}
 
 
 def test_generated_file_is_current():
@@ -31,8 +19,8 @@ def test_generated_file_is_current():
 
 def test_every_type_without_a_newton_block_has_a_fused_kernel():
     assert set(generated_types()) == set(TYPES) - set(NEWTON)
-    assert set(KERNELS) == set(generated_types())
-    assert len(KERNELS) == 18
+    assert set(generated.KERNELS) == set(generated_types())
+    assert len(generated.KERNELS) == 18
 
 
 def _mechanisms(ref, name: str, seed: int) -> np.ndarray:

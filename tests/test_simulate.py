@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -12,17 +10,8 @@ from engine.mechanism import MechanismError
 from engine.simulation import simulate, simulate_batch
 from engine.topologies import get_topology
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
 ITERATIVE = {"Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2"}
 SLIDERS = {"RRRP", "RRPR"}
-
-
-@pytest.fixture(scope="module")
-def ref():
-    if not REF.exists():
-        pytest.fail(f"reference data missing: {REF}")
-    data = np.load(REF)
-    return {k: data[k] for k in data.files}
 
 
 def _case(ref, i):

@@ -146,7 +146,7 @@ def _evaluate(args) -> int:
     settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
                 "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
     try:
-        from engine.model.train import ModelFileError
+        from engine.model.generator import ModelFileError
         from engine.pipeline import get_generator
 
         if args.generator == "model":
@@ -377,7 +377,7 @@ def _select(args) -> int:
             return fail("--model applies to --generator model only")
         gen = _retrieval_generator()
     else:
-        from engine.model.train import ModelFileError
+        from engine.model.generator import ModelFileError
 
         try:
             gen = get_generator(args.model)

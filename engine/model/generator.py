@@ -139,6 +139,11 @@ def to_user(inp: CurveInput, seq: np.ndarray, t: int, joints_canon: np.ndarray,
     return Generated(mech_type, j, np.asarray(seq), error)
 
 
+class ModelFileError(ValueError):
+    """A file that exists but is not a smoothsynth model (`engine.model.train.load_model`);
+    the message is one line naming it. Defined here so callers catch it without torch."""
+
+
 def load_generator(path: str | Path | None = None) -> Generator:
     """The shipped generator (engine/data/generator.pt), or the checkpoint at `path`."""
     from engine.model.train import load_model

@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 
 from engine.atomic import atomic_open
+from engine.model.generator import ModelFileError
 from engine.model.network import MechTransformer, ModelConfig
 from engine.model.tokens import COORD_OFFSET as COORD0
 from engine.model.tokens import PAD
@@ -262,10 +263,6 @@ def save_model(model: MechTransformer, path, record: dict | None = None):
                   "record": dict(record or {})}, Path(path))
 
 
-class ModelFileError(ValueError):
-    """A file that exists but is not a smoothsynth model; the message is one line naming it."""
-
-
 def load_model(path) -> MechTransformer:
     """A `model.pt` (or a training `ckpt.pt`) -> MechTransformer in eval mode on the CPU; its
     training record (if any) is `model.record`. FileNotFoundError for a missing file,
@@ -281,7 +278,8 @@ def load_model(path) -> MechTransformer:
         model = MechTransformer(ModelConfig.from_dict(obj["config"]))
         model.load_state_dict(state)
     except Exception as exc:  # torch / pickle / shape errors of any kind
-        first = str(exc).split(". ")[0].splitlines()[0][:120] if str(exc) else ""
+        text = str(exc)
+        first = text.split(". ")[0].splitlines()[0][:120] if text else ""
         raise ModelFileError(f"{path}: not a smoothsynth model file "
                              f"({type(exc).__name__}: {first})") from None
     model.record = obj.get("record", {})
