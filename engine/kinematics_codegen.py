@@ -11,7 +11,10 @@ vectorizes. Results are bit-identical to the generic kernel (a test compares all
 The generated source is `engine/kinematics_generated.py`, committed so that numba can cache
 its kernels; `python -m engine.kinematics_codegen` rewrites it, and a test checks that the
 committed file is what this module generates from the current plans. No line of it is
-written per type by hand: all of it comes from `engine.topologies.get_plan`.
+written per type by hand: all of it comes from `engine.topologies.get_plan`. The parallel
+driver is generated per type too (it repeats across types): one shared driver taking the
+type's run function as an argument compiles, but numba's cache misses it in every new
+process (3-4 s per type and process, measured), so the per-type form is what caches.
 """
 
 from __future__ import annotations
