@@ -195,12 +195,14 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
     for it in range(_NEWTON_ITERS):
         J[:, :] = 0.0
         worst = 0.0
+        size = 0.0  # sum of |coordinate differences| (NaN stays NaN): the skips need finite values
         for q in range(nv):
             a, b = block_pairs[q, 0], block_pairs[q, 1]
             dx, dy = pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1]
             r[q] = -0.5 * (dx * dx + dy * dy - blen[q] * blen[q])
             if abs(r[q]) > worst:
                 worst = abs(r[q])
+            size += abs(dx) + abs(dy)
             if slot[a] >= 0:
                 J[q, 2 * slot[a]] = dx
                 J[q, 2 * slot[a] + 1] = dy
@@ -209,7 +211,11 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
                 J[q, 2 * slot[b] + 1] = -dy
         if worst <= tol:
             return True
-        # Gaussian elimination with partial pivoting (tiny system)
+        finite = size < 1e100
+        # Gaussian elimination with partial pivoting (tiny system). Entries below the
+        # diagonal are never read once their column is done, so neither the row swaps nor the
+        # row updates touch them; a row whose entry in column c is already zero is left alone
+        # (the update would subtract zeros). Both keep every value the full elimination gives.
         for c in range(nv):
             piv = c
             for rr in range(c + 1, nv):
@@ -218,12 +224,14 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
             if abs(J[piv, c]) < 1e-14 * scale:
                 return False
             if piv != c:
-                for cc in range(nv):
+                for cc in range(c, nv):
                     J[c, cc], J[piv, cc] = J[piv, cc], J[c, cc]
                 r[c], r[piv] = r[piv], r[c]
             for rr in range(c + 1, nv):
+                if J[rr, c] == 0.0 and finite:
+                    continue
                 f = J[rr, c] / J[c, c]
-                for cc in range(c, nv):
+                for cc in range(c + 1, nv):
                     J[rr, cc] -= f * J[c, cc]
                 r[rr] -= f * r[c]
         for c in range(nv - 1, -1, -1):
