@@ -1,4 +1,5 @@
-"""Simulator throughput: RRRR and a six-bar (Watt1T1A1) at 360 steps, against pylinkage.
+"""Simulator throughput: RRRR and six-bars (Watt1T1A1; Steph2T1A1, solved by Newton) at 360
+steps, against pylinkage.
 
 Prints microseconds per mechanism on one core and on two (numba threads), and the ratio
 against pylinkage 1.3 simulating the same four-bars on its fastest path: the pure-numba
@@ -39,15 +40,16 @@ def _four_bars(n: int, seed: int = 0) -> np.ndarray:
     return j
 
 
-def _six_bars(n: int, seed: int = 1) -> np.ndarray:
+def _six_bars(n: int, mech_type: str = "Watt1T1A1", seed: int = 1) -> np.ndarray:
+    """n random mechanisms of mech_type (crank 0.3, other joints in [-2, 2]^2) that turn fully."""
     from engine.topologies import get_topology
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:
-        cand = rng.uniform(-2, 2, (4 * n, get_topology("Watt1T1A1").n_joints, 2))
+        cand = rng.uniform(-2, 2, (4 * n, get_topology(mech_type).n_joints, 2))
         cand[:, 1] = cand[:, 0] + 0.3 * (cand[:, 1] - cand[:, 0]) / np.linalg.norm(
             cand[:, 1] - cand[:, 0], axis=1, keepdims=True)
-        res = simulate_batch("Watt1T1A1", cand)
+        res = simulate_batch(mech_type, cand)
         out.extend(cand[res.closed])
     return np.array(out[:n])
 
@@ -66,6 +68,7 @@ def main() -> None:
 
     four = _four_bars(20000)
     six = _six_bars(5000)
+    newton = _six_bars(1000, "Steph2T1A1")
     simulate_batch("RRRR", four[:8])  # compile / warm
     simulate_batch("Watt1T1A1", six[:8])
 
@@ -76,8 +79,10 @@ def main() -> None:
                            "pylinkage": py_run}, len(four), 500, repeat=3)
     t6, r6 = best_chunked({"ours1": _ours("Watt1T1A1", six, 1),
                            "ours2": _ours("Watt1T1A1", six, 2)}, len(six), 500, repeat=5)
+    tn, rn = best_chunked({"ours1": _ours("Steph2T1A1", newton, 1),
+                           "ours2": _ours("Steph2T1A1", newton, 2)}, len(newton), 100, repeat=3)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    for r in (r4, r6):
+    for r in (r4, r6, rn):
         assert all(np.concatenate(r[k]).mean() > 0.9 for k in ("ours1", "ours2")), \
             "benchmark mechanisms should turn fully"
 
@@ -89,12 +94,14 @@ def main() -> None:
     us = {("RRRR", k): (w / len(four) * 1e6, c / len(four) * 1e6) for k, (w, c) in t4.items()}
     us.update({("Watt1T1A1", k): (w / len(six) * 1e6, c / len(six) * 1e6)
                for k, (w, c) in t6.items()})
+    us.update({("Steph2T1A1", k): (w / len(newton) * 1e6, c / len(newton) * 1e6)
+               for k, (w, c) in tn.items()})
     py_w, py_c = us[("RRRR", "pylinkage")]
     print("us/mech at 360 steps: wall = per chunk best of repeats, summed; cpu = process CPU "
           "time (all threads), same rule; x pylinkage = pylinkage us / ours us")
     print(f"{'type':10s} {'threads':>7s} {'wall':>9s} {'cpu':>9s} {'x pyl wall':>11s} "
           f"{'x pyl cpu':>10s}")
-    for name in ("RRRR", "Watt1T1A1"):
+    for name in ("RRRR", "Watt1T1A1", "Steph2T1A1"):
         for threads in (1, 2):
             w, c = us[(name, f"ours{threads}")]
             ratio = (f"{py_w / w:11.1f} {py_c / c:10.1f}" if name == "RRRR"

@@ -193,15 +193,20 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
         pos[block_joints[i], 1] = guess[block_joints[i], 1]
     tol = 1e-13 * scale * scale
     for it in range(_NEWTON_ITERS):
-        J[:, :] = 0.0
         worst = 0.0
-        size = 0.0  # sum of |coordinate differences| (NaN stays NaN): the skips need finite values
         for q in range(nv):
             a, b = block_pairs[q, 0], block_pairs[q, 1]
             dx, dy = pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1]
             r[q] = -0.5 * (dx * dx + dy * dy - blen[q] * blen[q])
             if abs(r[q]) > worst:
                 worst = abs(r[q])
+        if worst <= tol:
+            return True
+        J[:, :] = 0.0  # the Jacobian only when another step is needed
+        size = 0.0  # sum of |coordinate differences| (NaN stays NaN): the skips need finite values
+        for q in range(nv):
+            a, b = block_pairs[q, 0], block_pairs[q, 1]
+            dx, dy = pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1]
             size += abs(dx) + abs(dy)
             if slot[a] >= 0:
                 J[q, 2 * slot[a]] = dx
@@ -209,8 +214,6 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
             if slot[b] >= 0:
                 J[q, 2 * slot[b]] = -dx
                 J[q, 2 * slot[b] + 1] = -dy
-        if worst <= tol:
-            return True
         finite = size < 1e100
         # Gaussian elimination with partial pivoting (tiny system). Entries below the
         # diagonal are never read once their column is done, so neither the row swaps nor the
