@@ -119,6 +119,8 @@ def resample_into(pts, nv, closed, out):
     total = ks[nk - 1]
     step = total / (m - 1) if (not closed and m > 1) else 0.0
     k = 0
+    kc = -1  # the segment whose slopes sx, sy are computed (once per segment, not per point)
+    sx = sy = 0.0
     for q in range(m):
         if closed:
             x = total * q / m
@@ -129,10 +131,12 @@ def resample_into(pts, nv, closed, out):
             continue
         while ks[k + 1] <= x:
             k += 1
+        if k != kc:
+            d = ks[k + 1] - ks[k]
+            sx, sy, kc = (kx[k + 1] - kx[k]) / d, (ky[k + 1] - ky[k]) / d, k
         w = x - ks[k]
-        d = ks[k + 1] - ks[k]
-        out[q, 0] = (kx[k + 1] - kx[k]) / d * w + kx[k]
-        out[q, 1] = (ky[k + 1] - ky[k]) / d * w + ky[k]
+        out[q, 0] = sx * w + kx[k]
+        out[q, 1] = sy * w + ky[k]
     return total
 
 
