@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 # (temperature, top_k); top_k 0: no top-k cut
-SETTINGS = ((1.0, 0), (0.6, 0), (0.6, 16), (0.5, 8), (0.4, 8), (0.3, 8), (0.5, 4), (0.4, 4))
+SETTINGS = ((1.0, 0), (0.6, 0), (0.6, 16), (0.5, 8), (0.4, 8), (0.3, 8), (0.5, 4), (0.4, 4),
+            (0.3, 4), (0.2, 8), (0.2, 16))
 OUT = Path(__file__).resolve().parents[1] / "data" / "sampling_tuning.json"
 
 
@@ -90,7 +91,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--n", type=int, default=100, help="tuning curves (default 100)")
     p.add_argument("--model", default=None, help="weights (default: the shipped generator)")
     p.add_argument("--out", type=Path, default=OUT, help=f"record (default {OUT})")
+    p.add_argument("--settings", default=None,
+                   help="T:K,T:K,... instead of the default grid (K 0: no top-k cut)")
     a = p.parse_args(argv)
+    settings = SETTINGS if a.settings is None else tuple(
+        (float(t), int(k)) for t, k in (item.split(":") for item in a.settings.split(",")))
     gen = load_generator(a.model)
 
     def show(r):
@@ -99,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
               f"curve {m['curve']:.3f} balanced {m['balanced_dtw']:.3f} / L {m['balanced_l']:.3f} "
               f"(curve L {m['curve_l']:.3f}) {r['seconds']:.0f} s", flush=True)
 
-    rec = tune(gen, a.n, progress=show)
+    rec = tune(gen, a.n, settings, progress=show)
     rec["model_step"] = gen.record.get("step")
     with atomic_open(a.out, "w") as f:
         json.dump(rec, f, indent=1)
