@@ -46,8 +46,8 @@ seed. Results do not depend on the number of numba threads.
 
 Throughput (bench/bench_dataset.py): the dyad types simulate on their fused kernels
 (`engine.kinematics_generated`, `fused=True` whatever the batch size); the six Newton-solved
-types, 12% of the samples, take about 56% of the CPU time (470-1130 us per kept sample,
-against 47-105 us for a dyad type). Under numba's OpenMP layer, its threads busy-wait
+types, 12% of the samples, take about 58% of the CPU time (350-940 us per kept sample,
+against 38-95 us for a dyad type). Under numba's OpenMP layer, its threads busy-wait
 between the simulator calls and slow the serial numpy work between them: run with
 NUMBA_THREADING_LAYER=workqueue.
 """
