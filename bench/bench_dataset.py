@@ -1,8 +1,11 @@
 """Training-data throughput: valid mechanisms per second of engine.model.dataset, end to end
-(sample, screen, simulate, reject, canonicalize, fit, tokenize), on 1 and 2 numba threads.
+(sample, screen, simulate, reject, canonicalize, fit, tokenize), on 1 and 2 numba threads,
+and in 2 single-threaded processes (`dataset.stream(workers=2)`, whole chunks per process).
 
 Prints, per thread count, the best of --repeat chunks (wall clock, and per CPU second, which
-is steadier on a shared machine), then the acceptance, rejection reasons, closed fraction,
+is steadier on a shared machine); then 1 process and 2 processes on the same run of chunks
+(wall clock; the 2-process pool's start-up and the chunks it makes meanwhile are not
+timed); then the acceptance, rejection reasons, closed fraction,
 per-type counts and the CPU time per kept sample of each type (one thread).
 
 numba's OpenMP layer busy-waits between parallel regions, which here costs the serial numpy
@@ -71,6 +74,29 @@ def main() -> None:
         total = total + stats
         print(f"{threads} thread(s): {wall:9,.0f} valid/s wall   {cpu * threads:9,.0f} valid/s "
               f"per {threads} CPU-s (x threads)")
+    n_chunks = max(12, 4 * args.repeat)
+    numba.set_num_threads(1)
+    first = 100 + 2 * 2 + 1  # the chunks the 2-process run times
+    src = dataset.stream(args.seed, args.chunk, start=first)
+    t0 = time.perf_counter()
+    for _ in range(n_chunks):
+        next(src)
+    print(f"1 process:   {n_chunks * args.chunk / (time.perf_counter() - t0):9,.0f} valid/s wall "
+          f"(1 thread, the same {n_chunks} chunks as below)")
+    for workers in (2,):
+        src = dataset.stream(args.seed, args.chunk, start=100, workers=workers)
+        t0 = time.perf_counter()
+        for _ in range(2 * workers + 1):  # start-up (process spawn, numba cache) and the
+            next(src)                      # chunks made ahead meanwhile: untimed
+        startup = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for _ in range(n_chunks):
+            next(src)
+        wall = time.perf_counter() - t0
+        src.close()
+        print(f"{workers} processes: {n_chunks * args.chunk / wall:9,.0f} valid/s wall "
+              f"(dataset.stream(workers={workers}): {n_chunks} chunks after the first "
+              f"{2 * workers + 1}, which took {startup:.1f} s with the start-up)")
     print(f"\ncandidates {total.candidates:,}, valid {total.valid:,} "
           f"(acceptance {total.acceptance:.3f}), kept {total.kept:,}, "
           f"closed fraction {total.closed_fraction:.3f}")

@@ -92,6 +92,16 @@ def triangle_signs(triangles, init):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def mechanism_scale(init):
+    """Largest |coordinate difference| of a joint of init (n_internal, 2) from joint 0: the
+    length scale of the Newton solve's tolerances."""
+    sc = 0.0
+    for j in range(init.shape[0]):
+        sc = max(sc, abs(init[j, 0] - init[0, 0]), abs(init[j, 1] - init[0, 1]))
+    return sc
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, fields):
     """Fill a fused kernel's state st (n_fields * L,) with mechanisms start .. start+n_lanes-1
     of inits (N, n_internal, 2) at their initial pose, lane l allowed nmax[l] steps.
@@ -102,7 +112,8 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
     """
     L = st.shape[0] // fields[0]
     n_ops, n_tri = ops.shape[0], triangles.shape[0]
-    p0 = 5  # fields: [n_fields, ALIVE, REACHED, NMAX, G0, params of each op, triangles, ...]
+    # fields: [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE, params of each op, triangles, ...]
+    p0 = 7
     st[:] = 0.0
     for l in range(n_lanes):
         i = start + l
@@ -110,13 +121,17 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
             continue
         for j in range(inits.shape[1]):
             st[2 * j * L + l], st[(2 * j + 1) * L + l] = inits[i, j, 0], inits[i, j, 1]
-        pr, _ = op_params(ops, block_pairs, inits[i])
+        pr, bl = op_params(ops, block_pairs, inits[i])
         for o in range(n_ops):
             for k in range(N_PARAMS[ops[o, 0]]):
                 st[(fields[p0 + o] + k) * L + l] = pr[o, k]
         ts = triangle_signs(triangles, inits[i])
         for q in range(n_tri):
             st[fields[p0 + n_ops + q] * L + l] = ts[q]
+        if fields[5] >= 0:  # a Newton block: its link lengths and the mechanism's size
+            for q in range(bl.shape[0]):
+                st[(fields[5] + q) * L + l] = bl[q]
+            st[fields[6] * L + l] = mechanism_scale(inits[i])
     return restart_lanes(st, inits, ok, start, n_lanes, nmax, fields)
 
 
@@ -446,11 +461,9 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
         p, bl = op_params(ops, block_pairs, inits[i])
         params[:, :, l] = p
         blen[:, l] = bl
-        sc = 0.0
         for j in range(n_int):
             init[j, 0, l], init[j, 1, l] = inits[i, j, 0], inits[i, j, 1]
-            sc = max(sc, abs(inits[i, j, 0] - inits[i, 0, 0]), abs(inits[i, j, 1] - inits[i, 0, 1]))
-        scale[l] = sc
+        scale[l] = mechanism_scale(inits[i])
         tri_sign[:, l] = triangle_signs(triangles, inits[i])
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,

@@ -1,8 +1,8 @@
 """Forward kinematics of the 24 types: `simulate` one mechanism, `simulate_batch` many.
 
 The kernels live in `engine.kinematics` (the generic plan interpreter, every type) and
-`engine.kinematics_generated` (a fused kernel per type without a Newton block, generated from
-its plan, bit-identical to the generic one and about twice as fast); this module turns
+`engine.kinematics_generated` (a fused kernel per type, generated from its plan, bit-identical
+to the generic one and 1.3-3.5x as fast); this module turns
 joints into the solver's internal pose (adding the RRRP slider pin), picks the kernel and
 wraps results in frozen dataclasses. A batch of at least FUSED_MIN_BATCH mechanisms runs on
 the fused kernel; smaller ones (single motions, candidate pools) on the generic kernel, which
@@ -146,7 +146,7 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
 
 
 def _fused_kernel(mech_type: str):
-    """The type's fused kernel, or None (a Newton-block type); the module loads on first use."""
+    """The type's fused kernel; the module loads on first use."""
     from engine.kinematics_generated import KERNELS
 
     return KERNELS.get(mech_type)

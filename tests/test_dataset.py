@@ -286,6 +286,16 @@ def test_stream_yields_chunks():
     assert len(empty) == 0 and empty.tokens.shape == (0, 19) and stats.candidates == 0
 
 
+def test_stream_in_worker_processes_gives_the_same_chunks():
+    here = list(itertools.islice(dataset.stream(4, 60, start=2), 5))
+    src = dataset.stream(4, 60, start=2, workers=2)
+    there = list(itertools.islice(src, 5))
+    src.close()  # shuts the pool down
+    for a, b in zip(here, there, strict=True):
+        for field in ("ctrl", "closed", "tokens", "type_idx", "joints", "n_valid", "start"):
+            assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field
+
+
 # --- validation set -------------------------------------------------------------------------
 
 def test_valset_checksum_and_contents(valset):

@@ -17,10 +17,10 @@ def test_generated_file_is_current():
     assert TARGET.read_text() == generate(), "run: python -m engine.kinematics_codegen"
 
 
-def test_every_type_without_a_newton_block_has_a_fused_kernel():
-    assert set(generated_types()) == set(TYPES) - set(NEWTON)
-    assert set(generated.KERNELS) == set(generated_types())
-    assert len(generated.KERNELS) == 18
+def test_every_type_has_a_fused_kernel():
+    assert set(generated_types()) == set(TYPES) == set(generated.KERNELS)
+    assert len(generated.KERNELS) == 24
+    assert {name for name in TYPES if get_plan(name).block_joints.size > 0} == set(NEWTON)
 
 
 def _mechanisms(ref, name: str, seed: int) -> np.ndarray:
@@ -54,11 +54,12 @@ def test_fused_equals_generic(ref, name):
     assert (a.n_valid == 0).sum() >= 2
 
 
-def test_fused_other_step_counts(ref):
-    joints = _mechanisms(ref, "Watt1T2A2", seed=5)
+@pytest.mark.parametrize("name", ["Watt1T2A2", "Steph3T2A2"])
+def test_fused_other_step_counts(ref, name):
+    joints = _mechanisms(ref, name, seed=5)
     for steps in (37, 720):
-        a = simulate_batch("Watt1T2A2", joints, steps, fused=False)
-        b = simulate_batch("Watt1T2A2", joints, steps, fused=True)
+        a = simulate_batch(name, joints, steps, fused=False)
+        b = simulate_batch(name, joints, steps, fused=True)
         np.testing.assert_array_equal(a.poses, b.poses)
         np.testing.assert_array_equal(a.n_valid, b.n_valid)
 
@@ -77,5 +78,5 @@ def test_batch_size_picks_the_kernel(monkeypatch):
     assert calls == []
     res = simulate_batch("RRRR", np.repeat(joints[None], FUSED_MIN_BATCH, axis=0))
     assert calls == [FUSED_MIN_BATCH] and res.closed.all()
-    simulate_batch("Steph2T1A1", np.zeros((FUSED_MIN_BATCH, 8, 2)))  # no fused kernel: generic
-    assert get_plan("Steph2T1A1").block_joints.size > 0 and calls == [FUSED_MIN_BATCH]
+    res = simulate_batch("RRRR", np.repeat(joints[None], 3, axis=0), fused=True)
+    assert calls == [FUSED_MIN_BATCH, 3] and res.closed.all()

@@ -44,12 +44,14 @@ Seeds: chunk i of `stream(seed)` draws from SeedSequence(seed, spawn_key=(0, i))
 validation set (`engine.model.make_valset`) from spawn keys (1, i), a disjoint space for every
 seed. Results do not depend on the number of numba threads.
 
-Throughput (bench/bench_dataset.py): the dyad types simulate on their fused kernels
+Throughput (bench/bench_dataset.py): every type simulates on its fused kernel
 (`engine.kinematics_generated`, `fused=True` whatever the batch size); the six Newton-solved
-types, 12% of the samples, take about 58% of the CPU time (350-940 us per kept sample,
-against 38-95 us for a dyad type). Under numba's OpenMP layer, its threads busy-wait
-between the simulator calls and slow the serial numpy work between them: run with
-NUMBA_THREADING_LAYER=workqueue.
+types, 12% of the samples, take about 35% of the CPU time (180-430 us per kept sample,
+against 42-96 us for a dyad type). One process makes 10-11k valid samples/s; its numba
+threads parallelize each simulator call but not the numpy work between the calls, so two
+threads reach 13-17k/s, while `stream(workers=2)` (whole chunks in two processes) reaches
+21-24k/s. Under numba's OpenMP layer, its threads busy-wait between the simulator calls
+and slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue.
 """
 
 from __future__ import annotations
@@ -525,11 +527,47 @@ def chunk_rng(seed: int, index: int, key: int = TRAIN_KEY) -> np.random.Generato
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key, int(index))))
 
 
-def stream(seed: int, chunk: int = 4096, *, start: int = 0, curves: bool = False) -> Iterator[Chunk]:
+def _chunk_job(seed: int, index: int, chunk: int, curves: bool) -> Chunk:
+    """Chunk `index` of `seed` (a worker process's task in `stream`)."""
+    return sample_chunk(chunk_rng(seed, index), chunk, curves=curves)[0]
+
+
+def _one_numba_thread() -> None:
+    import numba
+
+    numba.set_num_threads(1)
+
+
+def stream(seed: int, chunk: int = 4096, *, start: int = 0, curves: bool = False,
+           workers: int = 0) -> Iterator[Chunk]:
     """Endless reproducible training chunks of `chunk` samples: chunk i (from `start`, so a
     worker can resume or take every k-th) is sample_chunk(chunk_rng(seed, i), chunk). Only
-    one chunk is in memory at a time."""
+    one chunk is in memory at a time (with workers, at most 2 x workers more, in flight).
+
+    workers > 1: that many single-threaded processes make the chunks, in order; the chunks
+    are the same as in-process ones (each depends only on seed and its index). The numba
+    kernels parallelize each simulator call, but the numpy work between the calls is serial,
+    so whole chunks in processes use the cores better (bench/bench_dataset.py)."""
     i = int(start)
-    while True:
-        yield sample_chunk(chunk_rng(seed, i), chunk, curves=curves)[0]
-        i += 1
+    if workers <= 1:
+        while True:
+            yield _chunk_job(seed, i, chunk, curves)
+            i += 1
+    import multiprocessing
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_one_numba_thread) as pool:
+        pending = deque(pool.submit(_chunk_job, seed, i + k, chunk, curves)
+                        for k in range(2 * workers))
+        i += 2 * workers
+        try:
+            while True:
+                done = pending.popleft().result()
+                pending.append(pool.submit(_chunk_job, seed, i, chunk, curves))
+                i += 1
+                yield done
+        finally:
+            for fut in pending:
+                fut.cancel()
