@@ -80,7 +80,7 @@ def main() -> None:
     t6, r6 = best_chunked({"ours1": _ours("Watt1T1A1", six, 1),
                            "ours2": _ours("Watt1T1A1", six, 2)}, len(six), 500, repeat=5)
     tn, rn = best_chunked({"ours1": _ours("Steph2T1A1", newton, 1),
-                           "ours2": _ours("Steph2T1A1", newton, 2)}, len(newton), 100, repeat=3)
+                           "ours2": _ours("Steph2T1A1", newton, 2)}, len(newton), 500, repeat=3)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     for r in (r4, r6, rn):
         assert all(np.concatenate(r[k]).mean() > 0.9 for k in ("ours1", "ours2")), \
