@@ -307,8 +307,8 @@ def _type_source(name: str) -> str:
         before = [_op_lines(i, op) for i, op in enumerate(ops[:blk])]
         placed = [op[1] for op in ops[:blk]]
         bj = plan.block_joints.tolist()
-        pre = ground_loads + [f"{k} = {at(k)}" for k in f if k[0] == "p" and
-                              int(k[1:].split("_")[0]) < blk]
+        consts = [f"p{i}_{k}" for i, op in enumerate(ops[:blk]) for k in range(N_PARAMS[op[0]])]
+        pre = ground_loads + [f"{k} = {at(k)}" for k in consts]
         pre += [f"{c}{v}{j} = {at(f'{c}{v}{j}')}" for j in bj for c in "qr" for v in "xy"]
         pre += ["ok = True", *[x for op in before for x in op]]
         pre += [f"x{j} = qx{j} + g * (qx{j} - rx{j})" for j in bj]
