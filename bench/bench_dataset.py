@@ -74,29 +74,30 @@ def main() -> None:
         total = total + stats
         print(f"{threads} thread(s): {wall:9,.0f} valid/s wall   {cpu * threads:9,.0f} valid/s "
               f"per {threads} CPU-s (x threads)")
-    n_chunks = max(12, 4 * args.repeat)
+    # whole chunks in 2 processes, against 1 process on the same chunks: the pool's start-up
+    # and the chunks it makes ahead meanwhile (2 per worker, and the first) are not timed
+    n_chunks, workers, start = max(12, 4 * args.repeat), 2, 100
+    ahead = 2 * workers + 1
     numba.set_num_threads(1)
-    first = 100 + 2 * 2 + 1  # the chunks the 2-process run times
-    src = dataset.stream(args.seed, args.chunk, start=first)
+    src = dataset.stream(args.seed, args.chunk, start=start + ahead)
     t0 = time.perf_counter()
     for _ in range(n_chunks):
         next(src)
     print(f"1 process:   {n_chunks * args.chunk / (time.perf_counter() - t0):9,.0f} valid/s wall "
           f"(1 thread, the same {n_chunks} chunks as below)")
-    for workers in (2,):
-        src = dataset.stream(args.seed, args.chunk, start=100, workers=workers)
-        t0 = time.perf_counter()
-        for _ in range(2 * workers + 1):  # start-up (process spawn, numba cache) and the
-            next(src)                      # chunks made ahead meanwhile: untimed
-        startup = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        for _ in range(n_chunks):
-            next(src)
-        wall = time.perf_counter() - t0
-        src.close()
-        print(f"{workers} processes: {n_chunks * args.chunk / wall:9,.0f} valid/s wall "
-              f"(dataset.stream(workers={workers}): {n_chunks} chunks after the first "
-              f"{2 * workers + 1}, which took {startup:.1f} s with the start-up)")
+    src = dataset.stream(args.seed, args.chunk, start=start, workers=workers)
+    t0 = time.perf_counter()
+    for _ in range(ahead):
+        next(src)
+    startup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(n_chunks):
+        next(src)
+    wall = time.perf_counter() - t0
+    src.close()
+    print(f"{workers} processes: {n_chunks * args.chunk / wall:9,.0f} valid/s wall "
+          f"(dataset.stream(workers={workers}): {n_chunks} chunks after the first {ahead}, "
+          f"which took {startup:.1f} s with the start-up)")
     print(f"\ncandidates {total.candidates:,}, valid {total.valid:,} "
           f"(acceptance {total.acceptance:.3f}), kept {total.kept:,}, "
           f"closed fraction {total.closed_fraction:.3f}")

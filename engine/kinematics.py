@@ -28,6 +28,9 @@ _NEWTON_ITERS = 40
 RRRP_MIN, RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
 RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
 N_PARAMS = (2, 2, 2, 0, 4, 5)  # op_params columns each opcode uses (OP_CRANK .. OP_SLOT)
+# a fused kernel's field map starts [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE], then per
+# op its first constant's field (`engine.kinematics_codegen.field_map`)
+FIELD_HEADER = 7
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -112,8 +115,7 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
     """
     L = st.shape[0] // fields[0]
     n_ops, n_tri = ops.shape[0], triangles.shape[0]
-    # fields: [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE, params of each op, triangles, ...]
-    p0 = 7
+    p0 = FIELD_HEADER  # then per op its first constant's field, per triangle its field, ...
     st[:] = 0.0
     for l in range(n_lanes):
         i = start + l

@@ -27,7 +27,7 @@ import itertools
 import sys
 from pathlib import Path
 
-from engine.kinematics import _NEWTON_ITERS, N_PARAMS
+from engine.kinematics import _NEWTON_ITERS, FIELD_HEADER, N_PARAMS
 from engine.topologies import (OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, OP_SLOT, TYPES,
                                get_plan, get_topology)
 
@@ -170,7 +170,7 @@ def field_map(name: str) -> list[int]:
     plan = get_plan(name)
     f = layout(name)
     n_ops, n_tri = plan.ops.shape[0], plan.triangles.shape[0]
-    out = [len(f), f["ALIVE"], f["REACHED"], f["NMAX"], 7 + n_ops + n_tri,
+    out = [len(f), f["ALIVE"], f["REACHED"], f["NMAX"], FIELD_HEADER + n_ops + n_tri,
            f.get("bl0", -1), f.get("SCALE", -1)]
     out += [f.get(f"p{i}_0", -1) for i in range(n_ops)]  # -1: an op without constants
     out += [f[f"t{q}"] for q in range(n_tri)]
@@ -231,8 +231,8 @@ def _newton_lines(plan, at) -> list[str]:
         lines.append("act = act & (not (best < 1e-14 * sc))")
         for rr in range(c + 1, nv):
             lines.append(f"sw = piv == {rr}")
-            rows = [(M[c], M[rr], cc) for cc in range(c, nv)]
-            for top, low, cc in rows:
+            top, low = M[c], M[rr]
+            for cc in range(c, nv):
                 if top[cc] == low[cc] == "0.0":
                     continue
                 a_, b_ = fresh(), fresh()

@@ -149,7 +149,7 @@ def _fused_kernel(mech_type: str):
     """The type's fused kernel; the module loads on first use."""
     from engine.kinematics_generated import KERNELS
 
-    return KERNELS.get(mech_type)
+    return KERNELS[mech_type]
 
 
 def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
@@ -181,10 +181,9 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     inits, out_idx = np.ascontiguousarray(inits), np.array(ids, np.int64)
     if fused is None:
         fused = joints.shape[0] >= FUSED_MIN_BATCH
-    kernel = _fused_kernel(mech_type) if fused else None
-    if kernel is not None:
-        n_valid, n_back, closed = kernel(plan.ops, plan.block_pairs, plan.triangles, inits, ok,
-                                         cos_t, sin_t, out_idx, poses)
+    if fused:
+        n_valid, n_back, closed = _fused_kernel(mech_type)(
+            plan.ops, plan.block_pairs, plan.triangles, inits, ok, cos_t, sin_t, out_idx, poses)
     else:
         n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
                                                 plan.triangles, inits, ok, cos_t, sin_t,

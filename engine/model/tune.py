@@ -83,6 +83,17 @@ def tune(gen, n: int = 100, settings=SETTINGS, seed: int = 0, progress=None) -> 
             "best": {"temperature": best["temperature"], "top_k": best["top_k"] or None}}
 
 
+def _settings(text: str) -> tuple[tuple[float, int], ...]:
+    """--settings "T:K,T:K,..." -> ((T, K), ...); argparse reports a malformed one in a line."""
+    try:
+        out = tuple((float(t), int(k)) for t, k in (item.split(":") for item in text.split(",")))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected T:K,T:K,... such as 0.3:8,0.2:16")
+    if any(t < 0 or k < 0 for t, k in out):
+        raise argparse.ArgumentTypeError(f"{text!r}: temperatures and top-k must be >= 0")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     from engine.atomic import atomic_open
     from engine.model.generator import load_generator
@@ -91,11 +102,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--n", type=int, default=100, help="tuning curves (default 100)")
     p.add_argument("--model", default=None, help="weights (default: the shipped generator)")
     p.add_argument("--out", type=Path, default=OUT, help=f"record (default {OUT})")
-    p.add_argument("--settings", default=None,
+    p.add_argument("--settings", type=_settings, default=SETTINGS,
                    help="T:K,T:K,... instead of the default grid (K 0: no top-k cut)")
     a = p.parse_args(argv)
-    settings = SETTINGS if a.settings is None else tuple(
-        (float(t), int(k)) for t, k in (item.split(":") for item in a.settings.split(",")))
     gen = load_generator(a.model)
 
     def show(r):
@@ -104,7 +113,7 @@ def main(argv: list[str] | None = None) -> None:
               f"curve {m['curve']:.3f} balanced {m['balanced_dtw']:.3f} / L {m['balanced_l']:.3f} "
               f"(curve L {m['curve_l']:.3f}) {r['seconds']:.0f} s", flush=True)
 
-    rec = tune(gen, a.n, settings, progress=show)
+    rec = tune(gen, a.n, a.settings, progress=show)
     rec["model_step"] = gen.record.get("step")
     with atomic_open(a.out, "w") as f:
         json.dump(rec, f, indent=1)
