@@ -19,6 +19,13 @@ written per type by hand: all of it comes from `engine.topologies.get_plan`. The
 driver is generated per type too (it repeats across types): one shared driver taking the
 type's run function as an argument compiles, but numba's cache misses it in every new
 process (3-4 s per type and process, measured), so the per-type form is what caches.
+
+Compile time (cold cache, one type's first fused call): the driver passes `_run` its row and
+column offsets as np.int64, not int literals, because numba types a literal argument as
+Literal[int] and compiled `_run` once per literal (twice per type); the Newton steps' selects
+are calls to `_sel` rather than conditional expressions, which numba's IR turns into
+branches. Together: a 3-joint Newton type 16.8 s -> 6.1 s, Watt1T1A1 5.4 s -> 4.3 s; the
+kernels' outputs are unchanged bit for bit and their speed within 3%.
 """
 
 from __future__ import annotations
@@ -49,6 +56,14 @@ from engine.kinematics import (RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, lo
                                restart_lanes)
 
 LANES = {lanes}
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sel(c, a, b):
+    """a if c else b. The Newton steps' many selects are calls: a conditional expression is
+    branches in numba's IR (seconds of compile time per kernel), a call is one instruction
+    there, and LLVM inlines it as a select."""
+    return a if c else b
 
 '''
 
@@ -212,7 +227,7 @@ def _newton_lines(plan, at) -> list[str]:
         lines += [f"dx{q}, dy{q} = x{a} - x{b}, y{a} - y{b}",
                   f"bl = {at(f'bl{q}')}",
                   f"r{q} = -0.5 * (dx{q} * dx{q} + dy{q} * dy{q} - bl * bl)",
-                  f"w = abs(r{q}) if abs(r{q}) > w else w"]
+                  f"w = _sel(abs(r{q}) > w, abs(r{q}), w)"]
         for j, sign in ((a, ""), (b, "-")):
             if j in slot:
                 if sign:
@@ -227,7 +242,7 @@ def _newton_lines(plan, at) -> list[str]:
         lines += [f"piv = {c}", f"best = abs({M[c][c]})"]
         for rr in range(c + 1, nv):
             lines += [f"v = abs({M[rr][c]})", f"piv = {rr} if v > best else piv",
-                      "best = v if v > best else best"]
+                      "best = _sel(v > best, v, best)"]
         lines.append("act = act & (not (best < 1e-14 * sc))")
         for rr in range(c + 1, nv):
             lines.append(f"sw = piv == {rr}")
@@ -236,11 +251,11 @@ def _newton_lines(plan, at) -> list[str]:
                 if top[cc] == low[cc] == "0.0":
                     continue
                 a_, b_ = fresh(), fresh()
-                lines += [f"{a_} = {low[cc]} if sw else {top[cc]}",
-                          f"{b_} = {top[cc]} if sw else {low[cc]}"]
+                lines += [f"{a_} = _sel(sw, {low[cc]}, {top[cc]})",
+                          f"{b_} = _sel(sw, {top[cc]}, {low[cc]})"]
                 top[cc], low[cc] = a_, b_
             a_, b_ = fresh(), fresh()
-            lines += [f"{a_} = {R[rr]} if sw else {R[c]}", f"{b_} = {R[c]} if sw else {R[rr]}"]
+            lines += [f"{a_} = _sel(sw, {R[rr]}, {R[c]})", f"{b_} = _sel(sw, {R[c]}, {R[rr]})"]
             R[c], R[rr] = a_, b_
         for rr in range(c + 1, nv):
             lines.append(f"f = {M[rr][c]} / {M[c][c]}")
@@ -376,12 +391,13 @@ def _type_source(name: str) -> str:
         "        nmax = np.full(LANES, steps - 1, np.int64)",
         f"        top = load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax, "
         f"FIELDS_{name})",
-        f"        _run_{name}(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, 1, full)",
+        f"        _run_{name}(st, n_lanes, cos_t, sin_t, 1.0, top, poses, start, np.int64(1), full)",
         f"        nf = st[{f['REACHED']} * LANES:{f['REACHED'] + 1} * LANES].astype(np.int64)",
         "        nmax = steps - 1 - nf",
         f"        top = restart_lanes(st, inits, ok, start, n_lanes, nmax, FIELDS_{name})",
         "        bwd = np.empty((n_lanes, top) + poses.shape[2:])",
-        f"        _run_{name}(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, 0, 0, full)",
+        f"        _run_{name}(st, n_lanes, cos_t, sin_t, -1.0, top, bwd, np.int64(0), np.int64(0), "
+        "full)",
         f"        nb = st[{f['REACHED']} * LANES:{f['REACHED'] + 1} * LANES].astype(np.int64)",
         "        finish_block(poses, inits, ok, out_idx, start, n_lanes, nf, nb, bwd, n_valid, "
         "n_back, closed)",
