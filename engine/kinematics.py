@@ -469,7 +469,7 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
         tri_sign[:, l] = triangle_signs(triangles, inits[i])
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, 1, out_idx)
+                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, np.int64(1), out_idx)
     back_alive = np.zeros(L, np.bool_)
     for l in range(L):
         back_alive[l] = alive[l] and nf[l] < steps - 1
@@ -477,7 +477,8 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
     n_out = out_idx.shape[0]
     bwd = np.empty((L, steps - 1, n_out, 2))
     nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, 0, 0, out_idx)
+                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, np.int64(0), np.int64(0),
+                   out_idx)  # offsets as np.int64: int literals would compile _lane_run twice
     finish_block(poses, inits, ok, out_idx, start, min(L, N - start), nf, nb, bwd, n_valid,
                  n_back, closed)
 
