@@ -1,17 +1,15 @@
 #!/bin/sh
-# gen3, the shipped weights (engine/data/generator.pt, generator.json, sampling_tuning.json):
-# gen2's step-30,000 checkpoint (train_runs/gen2.sh) copied and trained on under a 50,000-step
-# schedule with the same warmup: at step 30,000 the learning rate rises from 5e-5 to about
-# 3.9e-4 and decays again to 5e-5 at step 50,000 (the last two commands of
+# gen3 (shipped before gen4; gen4 starts from its final checkpoint): gen2's step-30,000
+# checkpoint (train_runs/gen2.sh) copied and trained on under a 50,000-step schedule with the
+# same warmup: at step 30,000 the learning rate rises from 5e-5 to about 3.9e-4 and decays
+# again to 5e-5 at step 50,000 (the fifth and sixth commands of
 # engine.model.export.COMMANDS). About 2 hours on 2 CPU cores; it resumes from
 # train_runs/gen3/ckpt.pt (committed at step 50,000, the schedule finished) whenever that
-# exists, and the stream and optimizer state continue bit for bit.
+# exists, and the stream and optimizer state continue bit for bit. The shipped weights are
+# gen4's: train_runs/gen4.sh.
 set -e
 export OMP_WAIT_POLICY=PASSIVE NUMBA_THREADING_LAYER=workqueue
 if [ ! -f train_runs/gen3/ckpt.pt ]; then
   mkdir -p train_runs/gen3 && cp train_runs/gen2/ckpt.pt train_runs/gen3/ckpt.pt
 fi
 python -m engine.model.train train_runs/gen3 --steps 50000 --warmup 700 --batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250
-python -m engine.model.tune --n 100 --model train_runs/gen3/model.pt
-# set engine.model.generator.SAMPLING to the "best" of engine/data/sampling_tuning.json, then:
-python -m engine.model.export train_runs/gen3/ckpt.pt --eval 500

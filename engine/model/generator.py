@@ -62,7 +62,7 @@ def crank_bins(r: float, theta: float) -> np.ndarray:
 # The model's default sampling setting, chosen on the tuning split (never the validation
 # set) by `python -m engine.model.tune`; its measurements: engine/data/sampling_tuning.json
 # (a test checks that this is the record's choice).
-SAMPLING = {"temperature": 0.2, "top_k": 16}
+SAMPLING = {"temperature": 0.2, "top_k": 8}
 
 
 def sampling_args(temperature: float | None, top_k: int | None) -> tuple[float, int | None]:
