@@ -1,19 +1,16 @@
 #!/bin/sh
-# gen4, the shipped weights (engine/data/generator.pt, generator.json, sampling_tuning.json):
-# gen3's step-50,000 checkpoint (train_runs/gen3.sh) copied and trained on under a 70,000-step
-# schedule with the same warmup: at step 50,000 the learning rate rises from 5e-5 to about
-# 2.3e-4 and decays again to 5e-5 at step 70,000 (the last two commands of
+# gen4 (shipped before gen5; gen5 starts from its final checkpoint): gen3's step-50,000
+# checkpoint (train_runs/gen3.sh) copied and trained on under a 70,000-step schedule with the
+# same warmup: at step 50,000 the learning rate rises from 5e-5 to about 2.3e-4 and decays
+# again to 5e-5 at step 70,000 (the seventh and eighth commands of
 # engine.model.export.COMMANDS). About 2.6 hours on 2 CPU cores; it resumes from
 # train_runs/gen4/ckpt.pt (committed at step 70,000, the schedule finished) whenever that
-# exists, and the stream and optimizer state continue bit for bit. It shipped because it beat
-# gen3 on the tuning split (the combined pool's curve pick, best setting: median DTW 1.178
-# against 1.243); the validation set played no part.
+# exists, and the stream and optimizer state continue bit for bit. It replaced gen3 because it
+# beat it on the tuning split (the combined pool's curve pick, best setting: median DTW 1.178
+# against 1.243). The shipped weights are gen5's: train_runs/gen5.sh.
 set -e
 export OMP_WAIT_POLICY=PASSIVE NUMBA_THREADING_LAYER=workqueue
 if [ ! -f train_runs/gen4/ckpt.pt ]; then
   mkdir -p train_runs/gen4 && cp train_runs/gen3/ckpt.pt train_runs/gen4/ckpt.pt
 fi
 python -m engine.model.train train_runs/gen4 --steps 70000 --warmup 700 --batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250
-python -m engine.model.tune --n 100 --model train_runs/gen4/model.pt
-# set engine.model.generator.SAMPLING to the "best" of engine/data/sampling_tuning.json, then:
-python -m engine.model.export train_runs/gen4/ckpt.pt --eval 500

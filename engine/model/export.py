@@ -1,6 +1,6 @@
 """Ship a training checkpoint: weights to engine/data/generator.pt, its record to generator.json.
 
-``python -m engine.model.export train_runs/gen4/ckpt.pt [--eval N]`` copies the weights (float32,
+``python -m engine.model.export train_runs/gen5/ckpt.pt [--eval N]`` copies the weights (float32,
 config, training record: command, steps, samples, wall time, data settings, loss history) and
 measures the quality figures of `engine.model.quality` on the first N validation curves; the
 figures go into both files' records.
@@ -27,8 +27,9 @@ from engine.model.train import load_model, save_model
 # keeping the 700 warmup steps of the first command), then train_runs/gen2.sh the next two
 # (gen1's step-20,000 checkpoint copied and trained on under a 30,000-step schedule), then
 # train_runs/gen3.sh the next two (gen2's step-30,000 checkpoint trained on under a 50,000-step
-# schedule), then train_runs/gen4.sh the last two (gen3's step-50,000 checkpoint trained on
-# under a 70,000-step schedule).
+# schedule), then train_runs/gen4.sh the next two (gen3's step-50,000 checkpoint trained on
+# under a 70,000-step schedule), then train_runs/gen5.sh the last two (gen4's step-70,000
+# checkpoint trained on under an 80,000-step schedule).
 COMMANDS = (
     "python -m engine.model.train train_runs/gen1 --steps 14000 --stop-at 9000 --batch-size 256 "
     "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
@@ -44,6 +45,9 @@ COMMANDS = (
     "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
     "mkdir -p train_runs/gen4 && cp train_runs/gen3/ckpt.pt train_runs/gen4/ckpt.pt",
     "python -m engine.model.train train_runs/gen4 --steps 70000 --warmup 700 --batch-size 256 "
+    "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
+    "mkdir -p train_runs/gen5 && cp train_runs/gen4/ckpt.pt train_runs/gen5/ckpt.pt",
+    "python -m engine.model.train train_runs/gen5 --steps 80000 --warmup 700 --batch-size 256 "
     "--lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250",
 )
 
