@@ -7,9 +7,4 @@
 # train_runs/gen3/ckpt.pt (committed at step 50,000, the schedule finished) whenever that
 # exists, and the stream and optimizer state continue bit for bit. The shipped weights are
 # gen4's: train_runs/gen4.sh.
-set -e
-export OMP_WAIT_POLICY=PASSIVE NUMBA_THREADING_LAYER=workqueue
-if [ ! -f train_runs/gen3/ckpt.pt ]; then
-  mkdir -p train_runs/gen3 && cp train_runs/gen2/ckpt.pt train_runs/gen3/ckpt.pt
-fi
-python -m engine.model.train train_runs/gen3 --steps 50000 --warmup 700 --batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250
+exec sh train_runs/continue.sh gen2 gen3 50000

@@ -8,9 +8,4 @@
 # exists, and the stream and optimizer state continue bit for bit. It replaced gen3 because it
 # beat it on the tuning split (the combined pool's curve pick, best setting: median DTW 1.178
 # against 1.243). The shipped weights are gen5's: train_runs/gen5.sh.
-set -e
-export OMP_WAIT_POLICY=PASSIVE NUMBA_THREADING_LAYER=workqueue
-if [ ! -f train_runs/gen4/ckpt.pt ]; then
-  mkdir -p train_runs/gen4 && cp train_runs/gen3/ckpt.pt train_runs/gen4/ckpt.pt
-fi
-python -m engine.model.train train_runs/gen4 --steps 70000 --warmup 700 --batch-size 256 --lr 1e-3 --seed 0 --val-every 1000 --ckpt-every 250
+exec sh train_runs/continue.sh gen3 gen4 70000
