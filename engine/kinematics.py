@@ -31,6 +31,7 @@ N_PARAMS = (2, 2, 2, 0, 4, 5)  # op_params columns each opcode uses (OP_CRANK ..
 # a fused kernel's field map starts [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE], then per
 # op its first constant's field (`engine.kinematics_codegen.field_map`)
 FIELD_HEADER = 7
+HEADER_BL0, HEADER_SCALE = 5, 6  # where BL0 and SCALE stand in that header
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -130,10 +131,10 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
         ts = triangle_signs(triangles, inits[i])
         for q in range(n_tri):
             st[fields[p0 + n_ops + q] * L + l] = ts[q]
-        if fields[5] >= 0:  # a Newton block: its link lengths and the mechanism's size
+        if fields[HEADER_BL0] >= 0:  # a Newton block: its link lengths and the mechanism's size
             for q in range(bl.shape[0]):
-                st[(fields[5] + q) * L + l] = bl[q]
-            st[fields[6] * L + l] = mechanism_scale(inits[i])
+                st[(fields[HEADER_BL0] + q) * L + l] = bl[q]
+            st[fields[HEADER_SCALE] * L + l] = mechanism_scale(inits[i])
     return restart_lanes(st, inits, ok, start, n_lanes, nmax, fields)
 
 

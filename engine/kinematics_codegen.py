@@ -162,16 +162,17 @@ def layout(name: str) -> dict[str, int]:
     (converged).
     """
     plan = get_plan(name)
+    newton = _block_at(plan) >= 0
     names = [f"{c}{j}" for j in range(plan.n_internal) for c in "xy"]
     for i, op in enumerate(plan.ops.tolist()):
         names += [f"p{i}_{k}" for k in range(N_PARAMS[op[0]])]
     names += [f"t{q}" for q in range(plan.triangles.shape[0])]
-    if _block_at(plan) >= 0:
+    if newton:
         names += [f"bl{q}" for q in range(plan.block_pairs.shape[0])] + ["SCALE"]
     for t in _guessed(plan):
         names += [f"qx{t}", f"qy{t}", f"rx{t}", f"ry{t}"]
     names += ["ALIVE", "REACHED", "NMAX"]
-    if _block_at(plan) >= 0:
+    if newton:
         names += ["OK", "ACT", "GOOD"]
     return {n: i for i, n in enumerate(names)}
 
