@@ -26,8 +26,8 @@ os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
 import numba
 import numpy as np
 
+from engine.kinematics.topologies import TYPES
 from engine.model import dataset
-from engine.topologies import TYPES
 
 
 def _run(threads: int, chunk: int, repeat: int, seed: int):
@@ -52,7 +52,7 @@ def _per_type(quota: int, seed: int) -> list[tuple[str, float, int, int]]:
         quotas = np.zeros(len(TYPES), np.int64)
         quotas[t] = quota
         c0 = time.process_time()
-        _, st = dataset._generate(rng, quotas, False)
+        _, st = dataset.generate_quota(rng, quotas, False)
         rows.append((name, (time.process_time() - c0) / quota * 1e6, st.candidates, st.valid))
     return rows
 

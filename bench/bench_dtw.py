@@ -1,4 +1,4 @@
-"""DTW throughput: engine.dtw against tslearn and dtaidistance, and invariant vs brute force.
+"""DTW throughput: engine.metrics.dtw against tslearn and dtaidistance, and invariant vs brute force.
 
 Run: .venv/bin/python bench/bench_dtw.py   (about 20-40 s; JIT warm-up excluded from timings)
 
@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import importlib
 
-D = importlib.import_module("engine.dtw")  # the module (engine.dtw is also the function)
+D = importlib.import_module("engine.metrics.dtw")  # the module (engine.metrics.dtw is also the function)
 
 N_PTS = 200
 N_PAIRS = 64

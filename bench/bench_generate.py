@@ -1,7 +1,7 @@
 """Candidate generation latency: one `generate_tokens` call for the paper's 112-candidate pool.
 
 The pool of Sections 3.2-3.3 for one target curve, built as the pipeline builds it
-(`engine.pipeline.grid_batch` of `engine.sampling.COMBINED_GRID` on `prepare_curve`): 56
+(`engine.synthesis.pipeline.grid_batch` of `engine.synthesis.sampling.COMBINED_GRID` on `prepare_curve`): 56
 affine candidates (the canonical curve's control points moved by the 8 rotations x 7
 translations of the affine grid, one sample each) and 56 crank candidates (the canonical
 curve, 56 crank-vector prefixes p(r, theta) of the crank grid), in one batched call (57
@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from engine.curves import load_curve
+from engine.curves.geometry import load_curve
 from engine.model.decoding import generate_tokens
 from engine.model.generator import prepare_curve
 from engine.model.network import MechTransformer, ModelConfig
-from engine.pipeline import grid_batch
-from engine.sampling import AFFINE_GRID, COMBINED_GRID, CRANK_GRID
+from engine.synthesis.pipeline import grid_batch
+from engine.synthesis.sampling import AFFINE_GRID, COMBINED_GRID, CRANK_GRID
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -56,7 +56,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     if a.model:
-        from engine.model.train import load_model
+        from engine.model.checkpoint import load_model
         model = load_model(a.model)
     else:
         torch.manual_seed(0)

@@ -39,9 +39,10 @@ def main() -> None:
             for strategy in ("combined", "dense"):
                 engine.synthesize(curve, strategy=strategy, generator=gen, seed=0)  # warm-up
                 pool = engine.synthesize(curve, strategy=strategy, generator=gen, seed=1)
-                t = _best(lambda: engine.synthesize(curve, strategy=strategy, generator=gen,
+                t = _best(lambda curve=curve, strategy=strategy, gen=gen:
+                          engine.synthesize(curve, strategy=strategy, generator=gen,
                                                     seed=1), 3)
-                rw = _best(lambda: pool.reweight(preset="smooth", alpha=0.3), 20)
+                rw = _best(lambda pool=pool: pool.reweight(preset="smooth", alpha=0.3), 20)
                 print(f"{name:28s} {gen:10s} {strategy:9s} {len(pool.candidates):5d} "
                       f"{t:7.3f} {rw * 1e3:11.2f}")
 

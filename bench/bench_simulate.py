@@ -18,7 +18,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from engine.simulation import simulate_batch
+from engine.kinematics.simulation import simulate_batch
 
 if str(Path(__file__).resolve().parent) not in sys.path:  # for bench/peer_pylinkage.py
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -42,7 +42,7 @@ def _four_bars(n: int, seed: int = 0) -> np.ndarray:
 
 def _six_bars(n: int, mech_type: str = "Watt1T1A1", seed: int = 1) -> np.ndarray:
     """n random mechanisms of mech_type (crank 0.3, other joints in [-2, 2]^2) that turn fully."""
-    from engine.topologies import get_topology
+    from engine.kinematics.topologies import get_topology
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:

@@ -1,48 +1,52 @@
 """smoothsynth's engine: all computation, no user interface.
 
-The public API is re-exported here; later modules build on these names.
+The public API below is lazy (PEP 562): `import engine` loads no numba, torch or textual; a
+name's module is imported the first time the name is used (`engine.simulate` loads the
+simulator, `engine.synthesize` the pipeline, ...).
+
+Layers, each importing only from the ones below it (checked by import-linter, pyproject.toml):
+evaluation > synthesis > model > kinematics, curves, metrics > options, atomic.
 """
 
-from engine.curves import (
-    Affine,
-    CurveError,
-    Normalization,
-    eval_bspline,
-    fit_bspline,
-    is_closed,
-    load_curve,
-    normalization,
-    resample_arclength,
-    target_points,
-)
-from engine.dtw import dtw, dtw_align, dtw_batch
-from engine.mechanism import Mechanism, MechanismError, format_dsl, parse_dsl
-from engine.metrics import (
-    Smoothness,
-    smoothness,
-    smoothness_batch,
-    smoothness_loss,
-    sparc,
-    speed_metric,
-    speed_profile,
-    transmission_angle,
-)
-from engine.selection import PRESETS, Weights, pareto_front, scores, select, weights_for
-from engine.pool import Candidate, Pool
-from engine.model.generator import load_generator
-from engine.pipeline import get_generator, synthesize
-from engine.sampling import AFFINE_GRID, CRANK_GRID, DENSE_GRID, GridPoint
-from engine.simulation import BatchMotion, Motion, simulate, simulate_batch
-from engine.topologies import TYPES, get_topology
+from __future__ import annotations
 
-__all__ = [
-    "TYPES", "get_topology", "Mechanism", "MechanismError", "format_dsl", "parse_dsl",
-    "Motion", "BatchMotion", "simulate", "simulate_batch",
-    "CurveError", "load_curve", "resample_arclength", "is_closed", "fit_bspline", "eval_bspline",
-    "target_points", "Normalization", "normalization", "Affine",
-    "dtw", "dtw_batch", "dtw_align", "Smoothness", "smoothness", "smoothness_batch",
-    "smoothness_loss", "speed_profile", "speed_metric", "sparc", "transmission_angle",
-    "PRESETS", "Weights", "weights_for", "scores", "select", "pareto_front",
-    "synthesize", "get_generator", "load_generator", "Pool", "Candidate", "GridPoint",
-    "AFFINE_GRID", "CRANK_GRID", "DENSE_GRID",
-]
+import importlib
+
+_EXPORTS = {
+    "engine.kinematics.topologies": ("TYPES", "get_topology"),
+    "engine.kinematics.mechanism": ("Mechanism", "MechanismError", "format_dsl", "parse_dsl"),
+    "engine.kinematics.simulation": ("BatchMotion", "Motion", "simulate", "simulate_batch"),
+    "engine.curves.geometry": (
+        "Affine", "Normalization", "eval_bspline", "fit_bspline", "is_closed", "normalization",
+        "resample_arclength", "target_points",
+    ),
+    "engine.curves.io": ("load_curve",),
+    "engine.curves.errors": ("CurveError",),
+    "engine.metrics.dtw": ("dtw", "dtw_align", "dtw_batch"),
+    "engine.metrics.smoothness": (
+        "Smoothness", "smoothness", "smoothness_batch", "smoothness_loss", "sparc", "speed_metric",
+        "speed_profile", "transmission_angle",
+    ),
+    "engine.synthesis.selection": ("PRESETS", "Weights", "pareto_front", "scores", "select", "weights_for"),
+    "engine.synthesis.pool": ("Candidate", "Pool"),
+    "engine.synthesis.sampling": ("AFFINE_GRID", "CRANK_GRID", "DENSE_GRID", "GridPoint"),
+    "engine.synthesis.pipeline": ("get_generator", "synthesize"),
+    "engine.model.generator": ("load_generator",),
+}
+
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'engine' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -7,7 +7,6 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-
 _UMASK = os.umask(0o022)  # read once at import (setting it is process-wide), then restored
 os.umask(_UMASK)
 

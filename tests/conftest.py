@@ -11,12 +11,13 @@ import pytest
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before any test imports torch
 
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "simulator_reference.npz"
+DATA = Path(__file__).resolve().parent / "data"
+REF = DATA / "simulator_reference.npz"
 
 
 @pytest.fixture(scope="session")
 def ref():
-    """The independent simulator's reference motions (shared/reference/README.md)."""
+    """The independent simulator's reference motions (tests/data/README_reference.md)."""
     if not REF.exists():
         pytest.fail(f"reference data missing: {REF}")
     with np.load(REF) as data:
@@ -26,7 +27,7 @@ def ref():
 @pytest.fixture(scope="module")
 def torch_one_thread():
     """Tiny models run fastest (and steadiest on a shared machine) on one torch thread."""
-    from engine.study import one_torch_thread
+    from engine.evaluation.samples import one_torch_thread
 
     with one_torch_thread():
         yield

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.mech_io import MechFileError, load_mechanisms
+from engine.kinematics.mechanism_io import MechFileError, load_mechanisms
 from tui.cli import main
 
 

@@ -1,4 +1,4 @@
-"""Tests of engine.curves and engine.curve_io: loading every format, every user error, curve
+"""Tests of engine.curves.geometry and engine.curves.io: loading every format, every user error, curve
 geometry, the B-spline target against scipy, normalization and rigid motions."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.interpolate import BSpline, make_lsq_spline
 
-from engine.curves import (
+from engine.curves.geometry import (
     FIT_SAMPLES,
     Affine,
     CurveError,

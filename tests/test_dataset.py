@@ -10,8 +10,10 @@ import numba
 import numpy as np
 import pytest
 
-from engine.curves import fit_bspline, is_closed, resample_arclength
-from engine.model import dataset, tokens
+from engine.curves.geometry import fit_bspline, is_closed, resample_arclength
+from engine.kinematics.simulation import simulate_batch
+from engine.kinematics.topologies import TYPES, get_topology
+from engine.model import dataset, screening, tokens
 from engine.model.frame import (
     FIT_M,
     augment,
@@ -23,8 +25,6 @@ from engine.model.frame import (
     to_canonical,
 )
 from engine.model.make_valset import KEYS, N_VALSET, PATH, digest, load
-from engine.simulation import simulate_batch
-from engine.topologies import TYPES, get_topology
 
 VALSET_SHA256 = "621012ab1d55bec0a453ac9f7e5ab1a23fedbc1d1e7dd063fcd5ae2fb5ad4b49"
 HALF_BIN = 0.5 * tokens.WIDTH
@@ -54,7 +54,7 @@ def _random_joints(rng, per=20):
 
 def _padded(rows):
     j = np.full((len(rows), tokens.MAX_JOINTS, 2), np.nan)
-    for i, (t, x) in enumerate(rows):
+    for i, (_, x) in enumerate(rows):
         j[i, :len(x)] = x
     return np.array([t for t, _ in rows]), j
 
@@ -192,7 +192,7 @@ def test_augment_is_a_rigid_motion_of_the_fit():
 
 def test_weights_and_sampler_tables():
     assert np.isclose(dataset.TYPE_WEIGHTS.sum(), 1) and dataset.TYPE_WEIGHTS.min() >= 0.02
-    assert set(dataset.SAMPLER) == set(TYPES) == set(dataset.ACCEPTANCE)
+    assert set(screening.SAMPLER) == set(TYPES) == set(dataset.ACCEPTANCE)
     assert len(dataset.NEWTON_TYPES) == 6
 
 
@@ -237,7 +237,7 @@ def test_every_sample_passes_the_rules(chunk):
         assert 1.0 >= 0.02 * size  # curve rms (1 here) >= 2% of size
         d = [np.hypot(*(j[a] - j[b])) for a, b in itertools.combinations(range(n), 2)]
         assert min(d) >= 1e-3 * size * (1 - 1e-5)
-        info = dataset._type_info(t)
+        info = screening.type_info(t)
         links = np.hypot(*(j[info.link_pairs[:, 0]] - j[info.link_pairs[:, 1]]).T)
         assert links.max() <= 25 * links.min() * (1 + 1e-5)
         if slow:

@@ -1,4 +1,4 @@
-"""engine.dtw: equality with tslearn, batch forms, and the exact invariant (cyclic) DTW."""
+"""engine.metrics.dtw: equality with tslearn, batch forms, and the exact invariant (cyclic) DTW."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engine.curves import is_closed
-from engine.dtw import (
+from engine.curves.geometry import is_closed
+from engine.metrics.dtw import (
     DTWAlignment,
     dtw,
     dtw_align,
@@ -48,7 +48,7 @@ def _shift_values_bruteforce(target, cand):
 @pytest.mark.parametrize("n, m", [(200, 360), (50, 73), (73, 50), (200, 200), (2, 9), (9, 1), (31, 2)])
 def test_matches_tslearn_on_random_curves(n, m):
     rng = np.random.default_rng(n * 1000 + m)
-    for trial in range(3):
+    for _ in range(3):
         t = rng.normal(size=(n, 2)) * rng.uniform(0.1, 10)
         c = rng.normal(size=(m, 2)) * rng.uniform(0.1, 10) + rng.normal(size=2)
         ref = tslearn_metrics.dtw(_normalized(t, t), _normalized(t, c))
@@ -162,7 +162,7 @@ def _closedness_cases():
 
 
 def test_closedness_detection_is_curves_is_closed():
-    # closed=None decides closedness with the project's one rule, engine.curves.is_closed
+    # closed=None decides closedness with the project's one rule, engine.curves.geometry.is_closed
     cases = _closedness_cases()
     expect = {"loop": True, "loop_repeated_start": True, "half_circle": False,
               "two_points": False, "open_arc": False, "gap_3_spacings": False}

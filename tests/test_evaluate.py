@@ -1,4 +1,4 @@
-"""The aggregate study (`smoothsynth evaluate`, engine.study): layout, conditions, resume,
+"""The aggregate study (`smoothsynth evaluate`, engine.evaluation.study): layout, conditions, resume,
 workers and Dask. On a tiny randomly initialised model and 3 validation samples."""
 
 from __future__ import annotations
@@ -14,24 +14,23 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from tiny import TINY, tiny_model
 
-from engine.model.generator import Generator
-from engine.pipeline import GENERATORS, synthesize
-from engine.selection import minmax
-from engine.study import (
+from engine.evaluation.report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines
+from engine.evaluation.samples import (
     RESULTS,
     ROW_CONDITIONS,
     STUDY_STRATEGIES,
-    StudyMismatch,
     load_results,
     load_valset,
-    run_study,
     target_of,
 )
-from engine.study_report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines
+from engine.evaluation.study import StudyMismatch, run_study
+from engine.model.generator import Generator
+from engine.options import GENERATORS
+from engine.synthesis.pipeline import synthesize
+from engine.synthesis.selection import minmax
 from tui.cli import main
-
-from tiny import TINY, tiny_model
 
 N = 3
 
@@ -130,7 +129,7 @@ def test_random_draw_is_seeded_and_within_the_pool(study, gen, valset, tmp_path)
     out, _, _ = study
     other = run_study(tmp_path, samples=N, generator=gen, workers=1, valset=valset, seed=5)
     _, recs = load_results(out / RESULTS)
-    for res_seed, (path, records) in ((0, (out, recs)), (5, (tmp_path, load_results(tmp_path / RESULTS)[1]))):
+    for path, records in ((out, recs), (tmp_path, load_results(tmp_path / RESULTS)[1])):
         rows = _csv(path / "samples.csv")
         for r in rows:
             if r["condition"] != "random":

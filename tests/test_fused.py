@@ -1,20 +1,20 @@
-"""The fused per-type kernels (engine.kinematics_generated) against the generic kernel."""
+"""The fused per-type kernels (engine.kinematics.generated) against the generic kernel."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import engine.kinematics_generated as generated
-from engine.kinematics_codegen import TARGET, generate, generated_types
-from engine.simulation import FUSED_MIN_BATCH, simulate_batch
-from engine.topologies import TYPES, get_plan, get_topology
+import engine.kinematics.generated as generated
+from engine.kinematics.codegen import TARGET, generate, generated_types
+from engine.kinematics.simulation import FUSED_MIN_BATCH, simulate_batch
+from engine.kinematics.topologies import TYPES, get_plan, get_topology
 
 NEWTON = ("Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2")
 
 
 def test_generated_file_is_current():
-    assert TARGET.read_text() == generate(), "run: python -m engine.kinematics_codegen"
+    assert TARGET.read_text() == generate(), "run: python -m engine.kinematics.codegen"
 
 
 def test_every_type_has_a_fused_kernel():

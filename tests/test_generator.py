@@ -9,12 +9,12 @@ import pytest
 import torch
 
 import engine
-from engine.curves import Affine
+from engine.curves.geometry import Affine
+from engine.evaluation.quality import evaluate
 from engine.model import tokens as tk
 from engine.model.generator import Generator, crank_bins, load_generator, prepare_curve, to_user
 from engine.model.make_valset import load as load_valset
 from engine.model.network import MechTransformer, ModelConfig
-from engine.model.quality import evaluate
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +69,8 @@ def test_affine_rows_are_mapped_back(gen):
     inp = prepare_curve(curve)
     _, canon = tk.decode_tokens(g.tokens)
     np.testing.assert_allclose(inp.norm.apply(g.joints), aff.invert(canon), atol=1e-9)
-    manual = to_user(inp, g.tokens, tk.type_index(g.mech_type), np.vstack([canon, np.full((8 - len(canon), 2), np.nan)]), aff)
+    padded = np.vstack([canon, np.full((8 - len(canon), 2), np.nan)])
+    manual = to_user(inp, g.tokens, tk.type_index(g.mech_type), padded, aff)
     np.testing.assert_allclose(manual.joints, g.joints)
 
 
@@ -98,11 +99,11 @@ def test_quality_figures_on_two_curves(gen):
 
 
 def test_default_sampling_is_the_tuning_records_choice():
-    """SAMPLING is what engine.model.tune chose on the tuning split (and the record says so)."""
+    """SAMPLING is what engine.evaluation.tune chose on the tuning split (and the record says so)."""
     import json
 
+    from engine.evaluation.tune import OUT
     from engine.model import generator as g
-    from engine.model.tune import OUT
 
     rec = json.loads(OUT.read_text())
     assert rec["split"] == "tune" and rec["n_curves"] >= 100
@@ -121,7 +122,7 @@ def test_sampling_args_defaults_and_no_cut():
 
 
 def test_tune_scores_settings_on_the_tuning_split(gen):
-    from engine.model.tune import tune
+    from engine.evaluation.tune import tune
 
     rec = tune(gen, 2, settings=((1.0, 0), (0.5, 4)))
     assert [(r["temperature"], r["top_k"]) for r in rec["results"]] == [(1.0, 0), (0.5, 4)]

@@ -8,9 +8,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import engine
-from engine.mechanism import (DSL_BINS, Mechanism, MechanismError, dequantize, dsl_frame,
-                              format_dsl, parse_dsl, parse_dsl_bins, quantize)
-from engine.topologies import get_plan, get_topology
+from engine.kinematics.mechanism import (
+    DSL_BINS,
+    Mechanism,
+    MechanismError,
+    dequantize,
+    dsl_frame,
+    format_dsl,
+    parse_dsl,
+    parse_dsl_bins,
+    quantize,
+)
+from engine.kinematics.topologies import get_plan, get_topology
 
 
 def test_types_are_data():

@@ -1,4 +1,4 @@
-"""engine.metrics: the paper's smoothness loss (Eqs. 1-4), SPARC / jerk peers, speed metric,
+"""engine.metrics.smoothness: the paper's smoothness loss (Eqs. 1-4), SPARC / jerk peers, speed metric,
 transmission angle."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engine.metrics import (
+from engine.metrics.smoothness import (
     Smoothness,
     SmoothnessBatch,
     dimensionless_jerk,

@@ -31,7 +31,6 @@ from engine.model.train import (
     train,
 )
 
-
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 

@@ -18,15 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny import TINY, tiny_model
 
 import engine
-from engine import sampling
 from engine.model.generator import Generator, prepare_curve
-from engine.pipeline import _decode_grid, get_generator, synthesize
-from engine.pool import CSV_COLUMNS
+from engine.synthesis import sampling
+from engine.synthesis.pipeline import _decode_grid, get_generator, synthesize
+from engine.synthesis.pool import CSV_COLUMNS
 from tui.cli import main
-
-from tiny import TINY, tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED_CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
@@ -266,7 +265,7 @@ def test_bad_arguments(gen, curve, monkeypatch, tmp_path):
             synthesize(curve, **{"generator": gen, **kw})
     with pytest.raises(engine.CurveError):
         synthesize(tmp_path / "missing.csv", generator=gen)
-    monkeypatch.setattr("engine.pipeline.DEFAULT_PATH", tmp_path / "none.pt")
+    monkeypatch.setattr("engine.synthesis.pipeline.DEFAULT_PATH", tmp_path / "none.pt")
     with pytest.raises(FileNotFoundError):
         synthesize(curve)
     with pytest.raises(FileNotFoundError):

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import engine
-from engine import retrieval as rt
 from engine.model import tokens as tk
 from engine.model.generator import crank_bins
+from engine.synthesis import retrieval as rt
 from tui.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -248,7 +248,7 @@ def test_cli_select_with_retrieval(small_default, tmp_path, capsys):
 
 
 def test_cli_shows_a_progress_bar_when_building(tmp_path):
-    code = ("import engine.retrieval as rt; rt.DEFAULT_N = 300; from tui.cli import main;"
+    code = ("import engine.synthesis.retrieval as rt; rt.DEFAULT_N = 300; from tui.cli import main;"
             f"raise SystemExit(main(['select', {str(CLOSED_CURVE)!r}, '--generator', 'retrieval',"
             "'--strategy', 'affine', '--json', '-']))")
     env = {**os.environ, "SMOOTHSYNTH_CACHE": str(tmp_path)}

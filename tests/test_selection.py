@@ -1,4 +1,4 @@
-"""Tests for engine.selection: presets, min-max scoring, tie-break, Pareto front."""
+"""Tests for engine.synthesis.selection: presets, min-max scoring, tie-break, Pareto front."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engine.selection import (
+from engine.synthesis.selection import (
     PRESETS,
     Weights,
     minmax,

@@ -1,4 +1,4 @@
-"""The simulator against the independent MotionGen reference (shared/reference)."""
+"""The simulator against the independent MotionGen reference (tests/data, copied from shared/reference)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import engine
-from engine.mechanism import MechanismError
-from engine.simulation import simulate, simulate_batch
-from engine.topologies import get_topology
+from engine.kinematics.mechanism import MechanismError
+from engine.kinematics.simulation import simulate, simulate_batch
+from engine.kinematics.topologies import get_topology
 
 ITERATIVE = {"Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2"}
 SLIDERS = {"RRRP", "RRPR"}
@@ -93,7 +93,7 @@ def test_batch_equals_single(ref):
     idx = [i for i in range(139) if ref["type"][i] == "Watt1T1A1"]
     joints = np.stack([_case(ref, i)[1] for i in idx])
     batch = simulate_batch("Watt1T1A1", joints)
-    for k, i in enumerate(idx):
+    for k in range(len(idx)):
         single = simulate("Watt1T1A1", joints[k])
         m = batch.motion(k)
         np.testing.assert_array_equal(m.poses, single.poses)

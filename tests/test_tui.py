@@ -21,23 +21,22 @@ from pathlib import Path
 import pytest
 from textual.geometry import Region
 from textual.widgets import Footer, Input
+from tiny import tiny_model
 
 import engine
 from engine.model.generator import Generator
-from engine.pool import CSV_COLUMNS
+from engine.synthesis.pool import CSV_COLUMNS
 from tui.app import STRATEGIES, SmoothSynthApp, with_pick
+from tui.dialogs.export import ConfirmScreen, ExportScreen
+from tui.dialogs.open import OpenScreen, complete_path
 from tui.messages import PoolReady, RunProgress
 from tui.screens.details import DetailsScreen
-from tui.screens.export import ConfirmScreen, ExportScreen
 from tui.screens.help import HelpScreen
 from tui.screens.main import MainScreen
-from tui.screens.open import OpenScreen, complete_path
 from tui.widgets.candidate_table import CandidateTable
 from tui.widgets.pareto_plot import ParetoPlot
 from tui.widgets.path_view import PathView
 from tui.widgets.speed_profiles import SpeedProfiles
-
-from tiny import tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"

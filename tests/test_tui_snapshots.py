@@ -22,10 +22,9 @@ import time
 from pathlib import Path
 
 import pytest
+from tiny import StandInGenerator
 
 from tui.app import SmoothSynthApp
-
-from tiny import StandInGenerator
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"

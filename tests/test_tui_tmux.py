@@ -27,8 +27,8 @@ import torch
 
 import engine
 from engine.model.network import MechTransformer, ModelConfig
-from engine.pipeline import get_generator
-from engine.pool import CSV_COLUMNS
+from engine.synthesis.pipeline import get_generator
+from engine.synthesis.pool import CSV_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
@@ -82,7 +82,8 @@ class Tmux:
 def _command(model: Path, rc: Path) -> str:
     script = Path(sys.executable).with_name("smoothsynth")
     exe = str(script) if script.exists() else f"{sys.executable} -m tui.cli"
-    env = (f"SMOOTHSYNTH_MODEL={model} OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE TERM=xterm-256color TEXTUAL_COLOR_SYSTEM=256 "
+    env = (f"SMOOTHSYNTH_MODEL={model} OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE TERM=xterm-256color "
+           "TEXTUAL_COLOR_SYSTEM=256 "
            f"PYTHONPATH={ROOT}")
     return f"env {env} {exe} {CURVE}; echo $? > {rc}"
 

@@ -1,6 +1,6 @@
 #!/bin/sh
 # gen1: the first 20,000 steps of the shipped weights (the first three commands of
-# engine.model.export.COMMANDS); train_runs/gen2.sh continues from here to the shipped
+# engine.evaluation.export.COMMANDS); train_runs/gen2.sh continues from here to the shipped
 # engine/data/generator.pt. About 2.9 hours on 2 CPU cores; each command resumes from
 # train_runs/gen1/ckpt.pt (committed at step 20,000, the schedule finished). Runs $PYTHON, or
 # python on PATH (the virtual environment's, e.g. PYTHON=.venv/bin/python).

@@ -3,7 +3,7 @@
 # checkpoint (train_runs/gen2.sh) copied and trained on under a 50,000-step schedule with the
 # same warmup: at step 30,000 the learning rate rises from 5e-5 to about 3.9e-4 and decays
 # again to 5e-5 at step 50,000 (the fifth and sixth commands of
-# engine.model.export.COMMANDS). About 2 hours on 2 CPU cores; it resumes from
+# engine.evaluation.export.COMMANDS). About 2 hours on 2 CPU cores; it resumes from
 # train_runs/gen3/ckpt.pt (committed at step 50,000, the schedule finished) whenever that
 # exists, and the stream and optimizer state continue bit for bit. The shipped weights are
 # gen4's: train_runs/gen4.sh.

@@ -3,7 +3,7 @@
 # checkpoint (train_runs/gen3.sh) copied and trained on under a 70,000-step schedule with the
 # same warmup: at step 50,000 the learning rate rises from 5e-5 to about 2.3e-4 and decays
 # again to 5e-5 at step 70,000 (the seventh and eighth commands of
-# engine.model.export.COMMANDS). About 2.6 hours on 2 CPU cores; it resumes from
+# engine.evaluation.export.COMMANDS). About 2.6 hours on 2 CPU cores; it resumes from
 # train_runs/gen4/ckpt.pt (committed at step 70,000, the schedule finished) whenever that
 # exists, and the stream and optimizer state continue bit for bit. It replaced gen3 because it
 # beat it on the tuning split (the combined pool's curve pick, best setting: median DTW 1.178

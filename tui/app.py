@@ -22,16 +22,16 @@ from textual.binding import Binding, BindingType
 from textual.reactive import var
 from textual.worker import Worker, WorkerState, get_current_worker
 
-from engine.sampling import STRATEGIES
-from engine.selection import PRESETS
-from tui.dialogs import Dialogs
+from engine.synthesis.sampling import STRATEGIES
+from engine.synthesis.selection import PRESETS
+from tui.dialogs.confirm import Dialogs
 from tui.messages import PoolReady, RefineReady, RunProgress, RunSettings
 from tui.screens.main import MainScreen
 from tui.widgets.candidate_table import CandidateTable
 
 SAMPLE_CURVE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"
 RETRIEVAL = type("Retrieval", (), {"__repr__": lambda self: "RETRIEVAL"})()
-"""The generators' spec for engine.retrieval (nearest neighbours; its database is built once)."""
+"""The generators' spec for engine.synthesis.retrieval (nearest neighbours; its database is built once)."""
 _W = Binding.Group("preset")
 _WC = Binding.Group("w_c", compact=True)
 _AL = Binding.Group("alpha", compact=True)
@@ -158,7 +158,7 @@ class SmoothSynthApp(Dialogs, App):
     @work(thread=True, exclusive=True, group="engine", exit_on_error=False)
     def _synthesize(self, run_id: int, settings: RunSettings, spec, w_c: float, alpha: float):
         import engine
-        from engine.pipeline import get_generator
+        from engine.synthesis.pipeline import get_generator
 
         worker = get_current_worker()
         t0 = time.perf_counter()
@@ -166,7 +166,7 @@ class SmoothSynthApp(Dialogs, App):
         points = engine.load_curve(settings.curve)
         gen = spec if hasattr(spec, "decode") else None
         if gen is None and spec is RETRIEVAL:
-            from engine.retrieval import get_retrieval
+            from engine.synthesis.retrieval import get_retrieval
 
             def progress(done: int, total: int) -> None:
                 if worker.is_cancelled:
@@ -189,7 +189,7 @@ class SmoothSynthApp(Dialogs, App):
 
     @work(thread=True, exclusive=True, group="engine", exit_on_error=False)
     def _refine(self, run_id: int, pool):
-        from engine.pipeline import _refine
+        from engine.synthesis.pipeline import _refine
 
         self.post_message(RunProgress(run_id, f"refining #{pool.selected.id}"))
         report = _refine(pool)
@@ -290,7 +290,7 @@ class SmoothSynthApp(Dialogs, App):
 
     def preset_picks(self) -> dict:
         """Preset name -> the candidate it selects (at the current alpha)."""
-        from engine.selection import select
+        from engine.synthesis.selection import select
 
         pool = self.pool
         if pool is None or not len(pool):

@@ -47,7 +47,7 @@ class PoolReady(Message):
 
 
 class RefineReady(Message):
-    """A refinement finished: the engine's refinement `report` (engine.pipeline._refine)."""
+    """A refinement finished: the engine's refinement `report` (engine.synthesis.pipeline._refine)."""
 
     def __init__(self, run_id: int, report) -> None:
         super().__init__()

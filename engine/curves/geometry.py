@@ -1,7 +1,7 @@
 """Target-curve geometry: arc length, resampling, closed-curve detection, the paper's cubic
 B-spline representation (K = 64 control points), normalization and rigid motions.
 
-A user's curve arrives from `load_curve` (re-exported from `engine.curve_io`) as (n, 2)
+A user's curve arrives from `load_curve` (re-exported from `engine.curves.io`) as (n, 2)
 float64 points in user units. `target_points` turns it into the DTW target: the curve is
 resampled evenly by arc length, fitted by linear least squares with a cubic B-spline of K
 control points parameterized by normalized arc length (periodic for closed curves, clamped for
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.curve_io import CurveError, load_curve
+from engine.curves.io import CurveError, load_curve
 
 __all__ = [
     "Affine", "CurveError", "Normalization", "arc_length", "bspline_knots", "bspline_matrix",
@@ -32,7 +32,7 @@ CLOSED_GAP_FRACTION = 0.02  # ... or one of up to this fraction of the length ..
 CLOSED_GAP_MAX = 0.25  # ... but never one over this fraction of the length
 
 
-def _points(points, name: str = "points") -> np.ndarray:
+def as_points(points, name: str = "points") -> np.ndarray:
     """Validate (n, 2) finite points, n >= 2 -> (n, 2) float64 array."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 2:
@@ -44,7 +44,7 @@ def _points(points, name: str = "points") -> np.ndarray:
 
 def arc_length(points) -> np.ndarray:
     """points: (n, 2) -> (n,) float64 cumulative arc length along the polyline, from 0."""
-    p = _points(points)
+    p = as_points(points)
     return np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))))
 
 
@@ -55,7 +55,7 @@ def resample_arclength(points, n: int, closed: bool = False) -> np.ndarray:
     back to the first) is part of the curve and the n points lie at L * i / n, i = 0..n-1, on
     [0, L) without repeating the start.
     """
-    p = _points(points)
+    p = as_points(points)
     n = operator.index(n)
     if n < (1 if closed else 2):
         raise ValueError(f"n must be >= {1 if closed else 2}, got {n}")
@@ -81,7 +81,7 @@ def is_closed(points) -> bool:
     sample, is closed even for coarse input (an 8-point ellipse), while a densely sampled
     340-degree arc (g = 5.9% of L, ~12 samples) is open.
     """
-    p = _points(points)
+    p = as_points(points)
     seg = np.hypot(*np.diff(p, axis=0).T)
     length = seg.sum()
     if not length > 0:
@@ -153,7 +153,7 @@ def fit_bspline(points, k: int = K_CTRL, closed: bool | None = None) -> np.ndarr
     i / (m - 1) on [0, 1] for an open (clamped) spline, i / m on [0, 1) for a closed (periodic,
     uniform) one. ``closed=None`` detects closedness with `is_closed`.
     """
-    p = _points(points)
+    p = as_points(points)
     k = operator.index(k)
     if closed is None:
         closed = is_closed(p)
@@ -180,7 +180,7 @@ def eval_bspline(ctrl, n: int = 200, closed: bool = False) -> np.ndarray:
 
 def target_points(points, n: int = 200, closed: bool | None = None) -> np.ndarray:
     """points: (m, 2) user curve -> (n, 2) DTW target: its K = 64 B-spline fit at n points."""
-    p = _points(points)
+    p = as_points(points)
     if closed is None:
         closed = is_closed(p)
     return eval_bspline(fit_bspline(p, K_CTRL, closed), n, closed)
@@ -227,7 +227,7 @@ class Normalization:
 
 def normalization(target) -> Normalization:
     """target: (n, 2) -> Normalization with its centroid and rms = sqrt(var_x + var_y) (ddof 0)."""
-    p = _points(target, "target")
+    p = as_points(target, "target")
     rms = math.sqrt(float(np.sum(p.var(axis=0))))
     if not rms > 0:
         raise ValueError("target has zero spread; cannot normalize")

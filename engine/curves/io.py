@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.curve_errors import CurveError
-from engine.curve_svg import load_svg as _load_svg
+from engine.curves.errors import CurveError
+from engine.curves.svg import load_svg as _load_svg
 
 MIN_POINTS = 8  # distinct points a curve needs
 MAX_BYTES = 256 * 2**20  # larger files are refused rather than read

@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from engine.curve_errors import CurveError
+from engine.curves.errors import CurveError
 
 BEZIER_SAMPLES = 16  # points per Bezier segment (its start excluded)
 ARC_SAMPLES = 64  # points per full turn of an SVG arc
@@ -100,7 +100,7 @@ def _path_points(d: str) -> list:
     """SVG path data -> the points of its first subpath (curves sampled, Z closes to the start)."""
     sc = _Scanner(d)
     out: list = []
-    x = y = 0.0
+    x = y = sx = sy = 0.0  # sx, sy: the subpath's start (set by its M)
     ctrl = None  # last Bezier control point, for S/T reflection
     last = ""
     cmd = sc.command()

@@ -1,42 +1,29 @@
-"""Where the study's samples run (`engine.study.run_study`): in this process, in a local
-process pool, or on a Dask cluster (`engine.study_dask`).
+"""Where the study's samples run (`engine.evaluation.study.run_study`): in this process, in a local
+process pool, or on a Dask cluster (`engine.evaluation.dask_backend`).
 
 Workers are spawned (not forked: torch's thread pools do not survive a fork); each one
-unpickles the generator ONCE in its initializer (`_init_worker`) and runs torch and numba on
+unpickles the generator ONCE in its initializer (`engine.evaluation.samples.init_worker`) and runs torch and numba on
 one thread, as the in-process backend does, so every backend computes the same numbers.
 """
 
 from __future__ import annotations
 
-import os
 import pickle
 
-from engine.study import compute_sample, one_torch_thread, target_of
+from engine.evaluation.samples import (
+    WORKER,
+    compute_sample,
+    init_worker,
+    one_torch_thread,
+    target_of,
+)
 
-_WORKER: dict = {}  # the worker process's generator, set once by _init_worker
-
-
-def _set_threads() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    try:
-        import numba
-
-        numba.set_num_threads(1)
-    except (ImportError, ValueError):
-        pass
+__all__ = ["execute"]
 
 
-def _init_worker(gen_bytes: bytes) -> None:
-    """Process-pool initializer / Dask plugin setup: one thread, the generator unpickled once."""
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    _set_threads()
-    _WORKER["gen"] = pickle.loads(gen_bytes)
-
-
-def _pool_task(i, curve, params):
-    return compute_sample(i, curve, params, _WORKER["gen"])
+def pool_task(i, curve, params):
+    """One sample in a process-pool worker, with the generator its initializer loaded."""
+    return compute_sample(i, curve, params, WORKER["gen"])
 
 
 def execute(backend, todo, vs, params, gen, workers, scheduler, report) -> str | None:
@@ -53,14 +40,14 @@ def execute(backend, todo, vs, params, gen, workers, scheduler, report) -> str |
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
         n = min(workers, len(todo))
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=init_worker,
                                  initargs=(gen_bytes,)) as ex:
             pending, queue = set(), list(todo)
             try:
                 while queue or pending:
                     while queue and len(pending) < 2 * n:
                         i = queue.pop(0)
-                        pending.add(ex.submit(_pool_task, i, target_of(vs, i), params))
+                        pending.add(ex.submit(pool_task, i, target_of(vs, i), params))
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for f in sorted(finished, key=lambda f: f.result()["sample"]):
                         report(f.result())
@@ -70,7 +57,7 @@ def execute(backend, todo, vs, params, gen, workers, scheduler, report) -> str |
                 raise
         return None
     try:
-        from engine import study_dask
+        from engine.evaluation import dask_backend as study_dask
     except ImportError as exc:
         raise ImportError("--scheduler needs dask.distributed: pip install 'smoothsynth[dist]'") from exc
     return study_dask.execute(scheduler, todo, vs, params, gen_bytes, report)

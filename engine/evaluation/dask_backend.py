@@ -1,4 +1,4 @@
-"""The study's Dask backend (`engine.study.run_study(scheduler=...)`); needs dask.distributed
+"""The study's Dask backend (`engine.evaluation.study.run_study(scheduler=...)`); needs dask.distributed
 (the optional extra ``dist``). Its own module so that the plugin class pickles by reference:
 the workers must import smoothsynth (the same version) to run the study's tasks."""
 
@@ -8,28 +8,28 @@ import uuid
 
 from distributed import Client, WorkerPlugin, as_completed
 
-from engine import study, study_workers
+from engine.evaluation.samples import WORKER, compute_sample, init_worker, target_of
 
 
 class GeneratorPlugin(WorkerPlugin):
     """Unpickles the study's generator once per Dask worker (also on workers that join later),
-    with torch and numba on one thread (`engine.study_workers._init_worker`)."""
+    with torch and numba on one thread (`engine.evaluation.samples.init_worker`)."""
 
     def __init__(self, gen_bytes: bytes, token: str):
         self.gen_bytes, self.token = gen_bytes, token
         self.name = f"smoothsynth-generator-{token}"
 
     def setup(self, worker):
-        study_workers._init_worker(self.gen_bytes)
-        study_workers._WORKER["token"] = self.token
+        init_worker(self.gen_bytes)
+        WORKER["token"] = self.token
 
 
 def task(i, curve, params, token):
     """One sample on a Dask worker, with the generator its plugin loaded."""
-    gen = study_workers._WORKER.get("gen")
-    if gen is None or study_workers._WORKER.get("token") != token:
+    gen = WORKER.get("gen")
+    if gen is None or WORKER.get("token") != token:
         raise RuntimeError("smoothsynth: this Dask worker has no generator (plugin not set up)")
-    return study.compute_sample(i, curve, params, gen)
+    return compute_sample(i, curve, params, gen)
 
 
 def execute(scheduler, todo, vs, params, gen_bytes, report) -> str:
@@ -41,7 +41,7 @@ def execute(scheduler, todo, vs, params, gen_bytes, report) -> str:
     plugin = GeneratorPlugin(gen_bytes, token)
     try:
         client.register_plugin(plugin)
-        futures = [client.submit(task, i, study.target_of(vs, i), params, token,
+        futures = [client.submit(task, i, target_of(vs, i), params, token,
                                  key=f"smoothsynth-{token}-{i}", pure=False) for i in todo]
         try:
             for f in as_completed(futures):

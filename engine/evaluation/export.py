@@ -1,8 +1,8 @@
 """Ship a training checkpoint: weights to engine/data/generator.pt, its record to generator.json.
 
-``python -m engine.model.export train_runs/gen5/ckpt.pt [--eval N]`` copies the weights (float32,
+``python -m engine.evaluation.export train_runs/gen5/ckpt.pt [--eval N]`` copies the weights (float32,
 config, training record: command, steps, samples, wall time, data settings, loss history) and
-measures the quality figures of `engine.model.quality` on the first N validation curves; the
+measures the quality figures of `engine.evaluation.quality` on the first N validation curves; the
 figures go into both files' records.
 """
 
@@ -17,10 +17,10 @@ from pathlib import Path
 import torch
 
 from engine.atomic import atomic_open
+from engine.evaluation.quality import evaluate
+from engine.model.checkpoint import load_model, save_model
 from engine.model.generator import DEFAULT_PATH, Generator
 from engine.model.make_valset import load as load_valset
-from engine.model.quality import evaluate
-from engine.model.train import load_model, save_model
 
 # How the shipped weights were made: train_runs/gen1.sh runs the first three in order (each
 # resumes bit-identically from train_runs/gen1/ckpt.pt; the schedule was extended twice,

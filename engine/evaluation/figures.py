@@ -1,13 +1,13 @@
 """Figures of one validation sample of the study (the paper's Figs. 3-5): `make_figures`.
 
-The sample's combined pool is synthesized again exactly as `engine.study.run_study` does
+The sample's combined pool is synthesized again exactly as `engine.evaluation.study.run_study` does
 (seed + sample, one torch thread), so the figures show the study's own candidates. Per
 strategy (its subset of the combined pool):
 
 - objective space: every candidate (DTW, L_smooth), the Pareto front of the strategy's
   candidates (dashed in the PNG) and the picks of the presets curve (C), balanced (B) and
   smooth (S), selected within the strategy's candidates (Figs. 3 and 4);
-- the speed profiles s_t / s_bar (`engine.metrics.speed_profile`) of the three picks against
+- the speed profiles s_t / s_bar (`engine.metrics.smoothness.speed_profile`) of the three picks against
   the fraction of the simulated arc (Fig. 5, bottom row).
 
 As text (plotext, no colour codes) in ``DIR/figure_<id>.txt``, and as PNG
@@ -22,18 +22,18 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_open
-from engine.metrics import speed_profile
-from engine.sampling import describe
-from engine.selection import PRESETS, pareto_front, select, weights_for
-from engine.study import (
+from engine.evaluation.samples import (
     STUDY_STRATEGIES,
-    _check_strategies,
-    _resolve,
+    check_strategies,
     load_valset,
     one_torch_thread,
+    resolve_generator,
     sample_pool,
     target_of,
 )
+from engine.metrics.smoothness import speed_profile
+from engine.synthesis.sampling import describe
+from engine.synthesis.selection import PRESETS, pareto_front, select, weights_for
 
 __all__ = ["make_figures", "strategy_view"]
 
@@ -141,13 +141,13 @@ def make_figures(out_dir, sample: int, *, strategies=STUDY_STRATEGIES, generator
     Returns {"text": the text figures, "files": paths written, "png": None when PNGs were
     written, else why they were skipped}. ValueError for a bad sample or setting.
     """
-    strategies = _check_strategies(strategies)
+    strategies = check_strategies(strategies)
     vs = load_valset(valset)
     n = len(vs["curve"])
     if isinstance(sample, bool) or int(sample) != sample or not 0 <= sample < n:
         raise ValueError(f"sample must be an integer in [0, {n - 1}], got {sample!r}")
     sample = int(sample)
-    gen, _ = _resolve(generator, model)
+    gen, _ = resolve_generator(generator, model)
     params = {"seed": int(seed), "alpha": float(alpha), "dtw_mode": dtw_mode, "steps": int(steps)}
     with one_torch_thread():  # as in the study's workers: the same pool
         pool = sample_pool(sample, target_of(vs, sample), params, gen)

@@ -18,15 +18,16 @@ import time
 
 import numpy as np
 
-from engine.curves import target_points
-from engine.dtw import dtw_batch
-from engine.model import tokens as tk
+from engine.curves.geometry import target_points
+from engine.kinematics.simulation import simulate_batch
+from engine.kinematics.topologies import TYPES
+from engine.metrics.dtw import dtw_batch
+from engine.model import tokens
 from engine.model.generator import crank_bins
-from engine.sampling import CRANK_GRID
-from engine.simulation import simulate_batch
-from engine.topologies import TYPES
+from engine.synthesis.sampling import CRANK_GRID
 
-def _scores(target: np.ndarray, type_idx: np.ndarray, joints: np.ndarray, invariant: bool):
+
+def candidate_scores(target: np.ndarray, type_idx: np.ndarray, joints: np.ndarray, invariant: bool):
     """DTW of each decoded row (canonical joints (R, 8, 2)) to target (200, 2); inf if invalid.
 
     Returns (dtw (R,), valid (R,) bool, crank (R, 2) decoded crank vectors).
@@ -36,7 +37,7 @@ def _scores(target: np.ndarray, type_idx: np.ndarray, joints: np.ndarray, invari
     valid = np.zeros(R, bool)
     for t in np.unique(type_idx):
         rows = np.flatnonzero(type_idx == t)
-        n = int(tk.N_JOINTS[t])
+        n = int(tokens.N_JOINTS[t])
         res = simulate_batch(TYPES[t], joints[rows, :n].astype(np.float64), coupler_only=True)
         moves = res.n_valid >= 4
         valid[rows] = moves
@@ -61,18 +62,18 @@ def evaluate(generator, valset: dict, n_curves: int = 100, *, seed: int = 0,
         target = target_points(curve, 200, closed)
         ctrl = valset["ctrl"][i][None].astype(np.float32)
         _, ti, jo = generator.decode(ctrl, [closed], 1, temperature=0.0)
-        d, v, _ = _scores(target, ti, jo, invariant)
+        d, v, _ = candidate_scores(target, ti, jo, invariant)
         greedy.append(d[0])
         valid_all.append(v)
         _, ti, jo = generator.decode(ctrl, [closed], samples, seed=seed + i)
-        d, v, _ = _scores(target, ti, jo, invariant)
+        d, v, _ = candidate_scores(target, ti, jo, invariant)
         best.append(d.min())
         valid_all.append(v)
         _, ti, jo = generator.decode(ctrl, [closed], len(grid_bins),
                                      crank_prefix=grid_bins, seed=seed + 10_000 + i)
-        d, v, crank = _scores(target, ti, jo, invariant)
+        d, v, crank = candidate_scores(target, ti, jo, invariant)
         valid_all.append(v)
-        got = tk.to_bin(crank)
+        got = tokens.to_bin(crank)
         hit = np.all(np.abs(got - grid_bins) <= 1, axis=1)
         crank_hits += int((hit & v).sum())
         crank_valid += int(v.sum())

@@ -1,8 +1,8 @@
 """The study's tables and headline comparisons (paper Table 1), and its output files.
 
-`write_report` turns the per-sample records of `engine.study.run_study` (sample order) into:
+`write_report` turns the per-sample records of `engine.evaluation.study.run_study` (sample order) into:
 
-- ``samples.csv``: one row per sample x strategy x condition (`engine.study.ROW_CONDITIONS`):
+- ``samples.csv``: one row per sample x strategy x condition (`engine.evaluation.study.ROW_CONDITIONS`):
   sample, strategy, condition, dtw, l_smooth, candidates (the strategy's pool size; dtw and
   l_smooth blank where the pool is empty or the sample failed).
 - ``table.csv`` / ``table.md``: Table 1's layout: per strategy and condition the median DTW
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_open
-from engine.study import RESULTS, ROW_CONDITIONS, StudyResult, sample_conditions
+from engine.evaluation.samples import RESULTS, ROW_CONDITIONS, StudyResult, sample_conditions
 
 __all__ = ["PAPER_TABLE1", "SAMPLE_COLUMNS", "TABLE_COLUMNS", "format_headline", "headlines",
            "sample_rows", "table_markdown", "table_rows", "write_report"]

@@ -11,7 +11,7 @@ each of the first `n` tuning curves it records, DTW plain as in the paper's stud
 - `balanced_dtw`, `balanced_l`, `curve_l`: the balanced and curve picks' DTW / L_smooth.
 
 Medians over curves are reported per setting; the setting with the lowest median `curve`
-figure is `best`. Run ``python -m engine.model.tune [--n 100] [--out FILE]``; the committed
+figure is `best`. Run ``python -m engine.evaluation.tune [--n 100] [--out FILE]``; the committed
 record is `engine/data/sampling_tuning.json`, and `engine.model.generator.SAMPLING` holds its
 choice.
 """
@@ -35,9 +35,9 @@ def score_setting(gen, split: dict, n: int, temperature: float, top_k: int,
                   seed: int = 0) -> dict:
     """Per-curve figures (module doc) of one sampling setting (top_k 0: no cut) on the first
     n split curves."""
-    from engine.curves import target_points
-    from engine.model.quality import _scores
-    from engine.pipeline import synthesize
+    from engine.curves.geometry import target_points
+    from engine.evaluation.quality import candidate_scores
+    from engine.synthesis.pipeline import synthesize
 
     rows = {k: [] for k in ("best56", "curve", "curve_l", "balanced_dtw", "balanced_l")}
     for i in range(n):
@@ -47,7 +47,7 @@ def score_setting(gen, split: dict, n: int, temperature: float, top_k: int,
         target = target_points(curve, 200, closed)
         _, ti, jo = gen.decode(split["ctrl"][i][None].astype(np.float32), [closed], 56,
                                temperature=temperature, top_k=top_k, seed=seed + i)
-        rows["best56"].append(float(_scores(target, ti, jo, False)[0].min()))
+        rows["best56"].append(float(candidate_scores(target, ti, jo, False)[0].min()))
         pool = synthesize(curve, strategy="combined", generator=gen, preset="curve",
                           seed=seed + i, dtw_mode="plain", temperature=temperature, top_k=top_k)
         if not pool.candidates:
@@ -88,7 +88,7 @@ def _settings(text: str) -> tuple[tuple[float, int], ...]:
     try:
         out = tuple((float(t), int(k)) for t, k in (item.split(":") for item in text.split(",")))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected T:K,T:K,... such as 0.3:8,0.2:16")
+        raise argparse.ArgumentTypeError(f"{text!r}: expected T:K,T:K,... such as 0.3:8,0.2:16") from None
     if any(t < 0 or k < 0 for t, k in out):
         raise argparse.ArgumentTypeError(f"{text!r}: temperatures and top-k must be >= 0")
     return out

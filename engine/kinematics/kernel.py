@@ -1,6 +1,6 @@
 """Numba kernels that move a mechanism through its input motion.
 
-One generic kernel runs every type from its compiled plan (`engine.topologies.Plan`). All
+One generic kernel runs every type from its compiled plan (`engine.kinematics.topologies.Plan`). All
 positions are float64 in the mechanism's own units; angles in radians. The conventions are
 those of `shared/reference/README.md`:
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from engine.topologies import OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, OP_SLOT
+from engine.kinematics.topologies import OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, OP_SLOT
 
 # parameter columns per op (float64 rows of 6)
 _NEWTON_ITERS = 40
@@ -29,7 +29,7 @@ RRRP_MIN, RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
 RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
 N_PARAMS = (2, 2, 2, 0, 4, 5)  # op_params columns each opcode uses (OP_CRANK .. OP_SLOT)
 # a fused kernel's field map starts [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE], then per
-# op its first constant's field (`engine.kinematics_codegen.field_map`)
+# op its first constant's field (`engine.kinematics.codegen.field_map`)
 FIELD_HEADER = 7
 HEADER_BL0, HEADER_SCALE = 5, 6  # where BL0 and SCALE stand in that header
 
@@ -110,7 +110,7 @@ def load_lanes(st, ops, block_pairs, triangles, inits, ok, start, n_lanes, nmax,
     """Fill a fused kernel's state st (n_fields * L,) with mechanisms start .. start+n_lanes-1
     of inits (N, n_internal, 2) at their initial pose, lane l allowed nmax[l] steps.
 
-    fields: the type's layout (`engine.kinematics_codegen.field_map`). Lanes with not ok[i]
+    fields: the type's layout (`engine.kinematics.codegen.field_map`). Lanes with not ok[i]
     stay zero and, like lanes with no steps, do not run. Returns the largest step limit of a
     live lane.
     """

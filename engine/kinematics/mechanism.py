@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.topologies import TYPES, get_topology
+from engine.kinematics.topologies import TYPES, get_topology
 
 DSL_BINS = 200
 DSL_RANGE = (-10.0, 10.0)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.mechanism import Mechanism, MechanismError, parse_dsl
-from engine.topologies import get_topology
+from engine.kinematics.mechanism import Mechanism, MechanismError, parse_dsl
+from engine.kinematics.topologies import get_topology
 
 
 class MechFileError(ValueError):

@@ -1,7 +1,7 @@
 """Forward kinematics of the 24 types: `simulate` one mechanism, `simulate_batch` many.
 
-The kernels live in `engine.kinematics` (the generic plan interpreter, every type) and
-`engine.kinematics_generated` (a fused kernel per type, generated from its plan, bit-identical
+The kernels live in `engine.kinematics.kernel` (the generic plan interpreter, every type) and
+`engine.kinematics.generated` (a fused kernel per type, generated from its plan, bit-identical
 to the generic one and 1.3-3.5x as fast); this module turns
 joints into the solver's internal pose (adding the RRRP slider pin), picks the kernel and
 wraps results in frozen dataclasses. A batch of at least FUSED_MIN_BATCH mechanisms runs on
@@ -17,10 +17,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from engine.kinematics import simulate_many
-from engine.mechanism import Mechanism, MechanismError, validate
-from engine.topologies import get_plan, get_topology
-
+from engine.kinematics.kernel import simulate_many
+from engine.kinematics.mechanism import Mechanism, MechanismError, validate
+from engine.kinematics.topologies import get_plan, get_topology
 
 FUSED_MIN_BATCH = 256
 
@@ -134,7 +133,7 @@ def simulate(mech_type: str | Mechanism, joints: np.ndarray | None = None, steps
 
 
 def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
-    """(N,) bool: which rows of joints (N, n, 2) pass `engine.mechanism.validate`."""
+    """(N,) bool: which rows of joints (N, n, 2) pass `engine.kinematics.mechanism.validate`."""
     ok = np.zeros(joints.shape[0], bool)
     for i in range(joints.shape[0]):
         try:
@@ -147,7 +146,7 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
 
 def _fused_kernel(mech_type: str):
     """The type's fused kernel; the module loads on first use."""
-    from engine.kinematics_generated import KERNELS
+    from engine.kinematics.generated import KERNELS
 
     return KERNELS[mech_type]
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib import resources
 from itertools import combinations
 
@@ -190,7 +190,7 @@ def _revolute_plan(topo: Topology) -> Plan:
     return Plan(np.array(ops, np.int64), n, block, pairs, np.array(tris, np.int64).reshape(-1, 3))
 
 
-@lru_cache(maxsize=None)
+@cache
 def get_plan(name: str) -> Plan:
     """The compiled solve plan of type `name` (see the module docstring)."""
     topo = get_topology(name)

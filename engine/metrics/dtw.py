@@ -12,8 +12,8 @@ Definitions (all distances are in units of the target's RMS radius, i.e. dimensi
 Kernels: the plain kernel sweeps anti-diagonals (cells on one are independent, so the inner
 loop vectorizes) and keeps three diagonals: O(n m) time, O(n) memory. The invariant kernel
 (Maes' divide and conquer over the cyclic shifts, O(n m log m), exact; the proof and the
-pruning are documented there) lives in `engine.dtw_cyclic`. Closedness (``closed=None``) is
-decided by the project's one rule, `engine.curves.is_closed`.
+pruning are documented there) lives in `engine.metrics.dtw_invariant`. Closedness (``closed=None``) is
+decided by the project's one rule, `engine.curves.geometry.is_closed`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange, uint64
 
-from engine.curves import is_closed
-from engine.dtw_cyclic import _cyclic_values
+from engine.curves.geometry import is_closed
+from engine.metrics.dtw_invariant import _cyclic_values
 
 __all__ = [
     "DTWAlignment",
@@ -273,7 +273,7 @@ def _prepare_pair(target, candidate):
 
 
 def _auto_closed(c: np.ndarray) -> bool:
-    """`engine.curves.is_closed` of a validated (m, 2) curve; a single point counts as open."""
+    """`engine.curves.geometry.is_closed` of a validated (m, 2) curve; a single point counts as open."""
     return c.shape[0] >= 2 and is_closed(c)
 
 
@@ -287,7 +287,7 @@ def dtw(target, candidate, invariant: bool = False, closed: bool | None = None) 
     Both curves are normalized by the target's mean and RMS radius first. With
     ``invariant=True`` the minimum over both traversal directions and, for a closed candidate,
     over all m cyclic start shifts; `closed` (None = auto-detect with
-    `engine.curves.is_closed`) only matters then.
+    `engine.curves.geometry.is_closed`) only matters then.
     """
     c, tx, ty, cx, cy = _prepare_pair(target, candidate)
     if not invariant:

@@ -1,6 +1,6 @@
 """Exact cyclic-shift DTW kernels: Maes' divide and conquer on the doubled grid.
 
-Used by `engine.dtw` for the invariant DTW of a closed candidate (same normalization and DTW
+Used by `engine.metrics.dtw` for the invariant DTW of a closed candidate (same normalization and DTW
 definition as there; all inputs are normalized coordinates). `_cyclic_values` computes the
 squared DTW of the target against every cyclic shift of the candidate.
 
@@ -19,7 +19,7 @@ right). So shift k has an optimal path Q* = min(max(Q, P_a), P_b) inside the ban
 recursion stores that clamped path (not the one backtracked), which keeps every stored path
 optimal and the stored paths ordered (lo and hi both monotone in the shift), as the argument
 needs at the next level. Every shift's value is therefore the exact DP optimum, and equals
-the brute force (`engine.dtw.dtw_invariant_bruteforce`) up to rounding in the order of
+the brute force (`engine.metrics.dtw.dtw_invariant_bruteforce`) up to rounding in the order of
 additions on tied paths (~1e-15 relative; in practice bit-identical).
 
 Speed-ups that keep it exact. (1) Only "pivot" shifts 0, 17, 34, ... go through the

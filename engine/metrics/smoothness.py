@@ -17,10 +17,12 @@ length `sparc`, `dimensionless_jerk`, `log_dimensionless_jerk`, and the speed me
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+
+from engine.options import check_alpha
 
 __all__ = [
     "Smoothness",
@@ -60,13 +62,6 @@ class SmoothnessBatch:
     alpha: float
 
 
-def _check_alpha(alpha) -> float:
-    a = float(alpha)
-    if not 0.0 <= a <= 1.0:  # also rejects NaN
-        raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
-    return a
-
-
 def _trajectory(x, name: str = "trajectory", min_len: int = 4) -> np.ndarray:
     """Validate a finite (T, 2) trajectory with T >= min_len -> float64 array."""
     p = np.asarray(x, dtype=np.float64)
@@ -96,7 +91,7 @@ def _components(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def smoothness_loss(cv_s, j_hat, alpha: float = 0.5):
     """Eq. 4 from cached components: alpha * cv_s + (1 - alpha) * j_hat (scalars or arrays)."""
-    a = _check_alpha(alpha)
+    a = check_alpha(alpha)
     out = a * np.asarray(cv_s, dtype=np.float64) + (1.0 - a) * np.asarray(j_hat, dtype=np.float64)
     return float(out) if out.ndim == 0 else out
 
@@ -107,7 +102,7 @@ def smoothness(trajectory, alpha: float = 0.5) -> Smoothness:
     Raises ValueError for T < 4, non-finite samples, alpha outside [0, 1], or a trajectory
     that never moves (zero mean speed: both ratios are undefined).
     """
-    a = _check_alpha(alpha)
+    a = check_alpha(alpha)
     p = _trajectory(trajectory)
     cv, jh, s_bar = _components(p)
     if not s_bar > 0.0:
@@ -124,7 +119,7 @@ def smoothness_batch(
     Vectorized over trajectories of equal length. Same validation as `smoothness`; a
     trajectory with zero mean speed raises ValueError naming its index.
     """
-    a = _check_alpha(alpha)
+    a = check_alpha(alpha)
     if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
         arr = np.asarray(trajectories, dtype=np.float64)
         if arr.shape[2] != 2 or arr.shape[1] < 4:

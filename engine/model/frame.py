@@ -1,14 +1,14 @@
 """The canonical frame of a coupler curve and the model's curve input: its B-spline fit, batched.
 
 Canonical frame of a curve C (m, 2): subtract its mean, divide by its rms radius
-r = sqrt(var_x + var_y) (ddof 0), i.e. `engine.curves.normalization`, both taken over the curve
+r = sqrt(var_x + var_y) (ddof 0), i.e. `engine.curves.geometry.normalization`, both taken over the curve
 resampled evenly by arc length (FIT_M points), so that the frame is the same however the curve
 is sampled. A mechanism's joints are
 mapped by the same transform, so the tokens (`engine.model.tokens`) describe the mechanism in
 units of its own curve.
 
 The encoder reads the K = 64 control points of the cubic B-spline fitted to the canonical
-curve, exactly as `engine.curves.fit_bspline` does (arc-length resampling to FIT_M = 640
+curve, exactly as `engine.curves.geometry.fit_bspline` does (arc-length resampling to FIT_M = 640
 points, then least squares: periodic for closed curves, clamped for open ones), here for a
 batch: a numba kernel resamples every curve and applies the precomputed pseudo-inverse of the
 basis matrix (`fit_operators`, in factored form) to it.
@@ -22,8 +22,15 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from engine.curves import (FIT_SAMPLES, K_CTRL, Normalization, bspline_matrix, is_closed,
-                           normalization, resample_arclength)
+from engine.curves.geometry import (
+    FIT_SAMPLES,
+    K_CTRL,
+    Normalization,
+    bspline_matrix,
+    is_closed,
+    normalization,
+    resample_arclength,
+)
 
 FIT_M = max(FIT_SAMPLES, 4 * K_CTRL)  # arc-length samples per fit, as in fit_bspline
 
@@ -32,7 +39,7 @@ def canonical_frame(curve, closed: bool | None = None) -> Normalization:
     """curve: (m, 2) points (NaN rows, e.g. padding, dropped) -> its Normalization.
 
     Mean and rms radius are those of the curve resampled evenly by arc length (FIT_M points;
-    closed None: `engine.curves.is_closed`), so the frame does not depend on the sampling.
+    closed None: `engine.curves.geometry.is_closed`), so the frame does not depend on the sampling.
     """
     c = np.asarray(curve, dtype=np.float64)
     c = c[np.isfinite(c).all(axis=1)]
@@ -95,7 +102,7 @@ def pseudo_inverse(closed: bool, k: int = K_CTRL) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def resample_into(pts, nv, closed, out):
     """Resample the polyline pts[:nv] ((T, 2), any layout) evenly by arc length into out
-    (m, 2): `engine.curves.resample_arclength(pts[:nv], m, closed)`. Returns its length."""
+    (m, 2): `engine.curves.geometry.resample_arclength(pts[:nv], m, closed)`. Returns its length."""
     m = out.shape[0]
     npt = nv + 1 if closed else nv
     ks = np.empty(npt)
@@ -172,7 +179,7 @@ def _apply_fit(q, ops, out):
 @njit(cache=True, nogil=True)
 def fit_into(pts, nv, closed, ops, out):
     """Control points (k, 2) into out of the B-spline fit of pts[:nv], as
-    `engine.curves.fit_bspline(pts[:nv], k, closed)`; ops = fit_operators(closed)."""
+    `engine.curves.geometry.fit_bspline(pts[:nv], k, closed)`; ops = fit_operators(closed)."""
     q = np.empty((FIT_M, 2))
     resample_into(pts, nv, closed, q)
     _apply_fit(q, ops, out)
@@ -207,7 +214,7 @@ def _check(curves, n_valid, closed):
 
 def resample_batch(curves, n_valid, closed, m: int = FIT_M) -> np.ndarray:
     """curves (B, T, 2) float64 (rows past n_valid ignored), n_valid (B,), closed (B,) ->
-    (B, m, 2) float64, each `engine.curves.resample_arclength(curves[i, :n_valid[i]], m,
+    (B, m, 2) float64, each `engine.curves.geometry.resample_arclength(curves[i, :n_valid[i]], m,
     closed[i])` (a curve of zero length gives its end point repeated)."""
     c, nv, cl = _check(curves, n_valid, closed)
     out = np.empty((c.shape[0], m, 2))
@@ -217,7 +224,7 @@ def resample_batch(curves, n_valid, closed, m: int = FIT_M) -> np.ndarray:
 
 def fit_batch(curves, n_valid, closed) -> np.ndarray:
     """curves (B, T, 2), n_valid (B,), closed (B,) -> (B, 64, 2) float64 control points, each
-    equal to `engine.curves.fit_bspline(curves[i, :n_valid[i]], 64, closed[i])`."""
+    equal to `engine.curves.geometry.fit_bspline(curves[i, :n_valid[i]], 64, closed[i])`."""
     c, nv, cl = _check(curves, n_valid, closed)
     out = np.empty((c.shape[0], K_CTRL, 2))
     _fit_many(c, nv, cl, fit_operators(True), fit_operators(False), out)
@@ -240,7 +247,8 @@ def augment(ctrl, joints, rng: np.random.Generator, max_shift: float = 0.3, *,
 
     ctrl: (B, K, 2) (or (K, 2)); joints: (B, J, 2) (or (J, 2)), NaN padding stays NaN.
     The joints must stay in the token range: a motion that would move a joint (or the crank
-    vector, joint 1 - joint 0) outside [-limit, limit] is redrawn (`tries` draws in all, taken from rng up front), and a sample
+    vector, joint 1 - joint 0) outside [-limit, limit] is redrawn (`tries` draws in all, taken
+    from rng up front), and a sample
     with no good draw is left unmoved. Returns (ctrl, joints) in their input dtypes (plus
     theta (B,) and shift (B, 2) with return_transform: p -> R(theta) p + shift); the fit is
     linear and rigid-equivariant, so the new ctrl is the fit of the moved curve. Recompute the

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.curves import Affine, fit_bspline, is_closed
-from engine.mechanism import MechanismError, validate
-from engine.model import tokens as tk
+from engine.curves.geometry import Affine, fit_bspline, is_closed
+from engine.kinematics.mechanism import MechanismError, validate
+from engine.kinematics.topologies import TYPES
+from engine.model import tokens
+from engine.model.checkpoint import load_model
 from engine.model.frame import canonical_frame
-from engine.topologies import TYPES
 
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "generator.pt"
 
@@ -56,11 +57,11 @@ def prepare_curve(curve: np.ndarray, closed: bool | None = None) -> CurveInput:
 
 def crank_bins(r: float, theta: float) -> np.ndarray:
     """The crank prefix p(r, theta) = (r cos theta, r sin theta), canonical units -> (2,) bins."""
-    return tk.to_bin(np.array([r * np.cos(theta), r * np.sin(theta)]))
+    return tokens.to_bin(np.array([r * np.cos(theta), r * np.sin(theta)]))
 
 
 # The model's default sampling setting, chosen on the tuning split (never the validation
-# set) by `python -m engine.model.tune`; its measurements: engine/data/sampling_tuning.json
+# set) by `python -m engine.evaluation.tune`; its measurements: engine/data/sampling_tuning.json
 # (a test checks that this is the record's choice).
 SAMPLING = {"temperature": 0.2, "top_k": 8}
 
@@ -98,7 +99,7 @@ class Generator:
         temperature, top_k = sampling_args(temperature, top_k)
         seq = generate_tokens(self.model, ctrl, closed, n, temperature=temperature, top_k=top_k,
                               type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
-        ok, type_idx, joints = tk.decode_batch(seq)
+        ok, type_idx, joints = tokens.decode_batch(seq)
         assert ok.all(), "constrained decoding produced a malformed sequence"
         return seq, type_idx, joints
 
@@ -114,7 +115,7 @@ class Generator:
         """
         inp = prepare_curve(curve)
         ctrl = inp.ctrl if affine is None else affine.apply(inp.ctrl)
-        type_prefix = None if mech_type is None else tk.type_index(mech_type)
+        type_prefix = None if mech_type is None else tokens.type_index(mech_type)
         crank_prefix = None if crank is None else crank_bins(*crank)
         seq, type_idx, joints = self.decode(ctrl[None], [inp.closed], n, temperature=temperature,
                                             top_k=top_k, type_prefix=type_prefix,
@@ -125,7 +126,7 @@ class Generator:
 def to_user(inp: CurveInput, seq: np.ndarray, t: int, joints_canon: np.ndarray,
             affine: Affine | None = None) -> Generated:
     """A decoded row (canonical, possibly affine-transformed frame) -> Generated, user units."""
-    n = int(tk.N_JOINTS[t])
+    n = int(tokens.N_JOINTS[t])
     j = joints_canon[:n].astype(np.float64)
     if affine is not None:
         j = affine.invert(j)
@@ -139,15 +140,8 @@ def to_user(inp: CurveInput, seq: np.ndarray, t: int, joints_canon: np.ndarray,
     return Generated(mech_type, j, np.asarray(seq), error)
 
 
-class ModelFileError(ValueError):
-    """A file that exists but is not a smoothsynth model (`engine.model.train.load_model`);
-    the message is one line naming it. Defined here so callers catch it without torch."""
-
-
 def load_generator(path: str | Path | None = None) -> Generator:
     """The shipped generator (engine/data/generator.pt), or the checkpoint at `path`."""
-    from engine.model.train import load_model
-
     p = Path(path) if path is not None else DEFAULT_PATH
     if not p.exists():
         raise FileNotFoundError(f"{p}: no trained generator (train one with `smoothsynth train`)")

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.model.dataset import TUNE_KEY, VALSET_KEY, _generate, chunk_rng
+from engine.kinematics.topologies import TYPES
+from engine.model.dataset import TUNE_KEY, VALSET_KEY, chunk_rng, generate_quota
 from engine.model.tokens import N_TYPES
-from engine.topologies import TYPES
 
 VALSET_SEED = 20260101
 N_VALSET = 500
@@ -41,13 +41,13 @@ def build(split: str = "validation", n: int = N_VALSET) -> dict[str, np.ndarray]
 
     split "tune": the tuning split instead, n samples drawn the same way from its own seed
     space (spawn key (2, 0)), disjoint from training and validation. Sampling settings are
-    tuned on it (engine.model.tune), never on the validation set.
+    tuned on it (engine.evaluation.tune), never on the validation set.
     """
     key = {"validation": VALSET_KEY, "tune": TUNE_KEY}[split]
     rng = chunk_rng(VALSET_SEED, 0, key=key)
     quotas = np.full(N_TYPES, n // N_TYPES, np.int64)
     quotas[rng.permutation(N_TYPES)[:n % N_TYPES]] += 1
-    data, _ = _generate(rng, quotas, want_curve=True)
+    data, _ = generate_quota(rng, quotas, want_curve=True)
     order = np.lexsort((np.arange(n), data["type_idx"]))  # by type, draw order within
     out = {
         "types": np.array(TYPES),

@@ -26,7 +26,6 @@ close to one core's and cost little when the cores are free.
 
 from __future__ import annotations
 
-
 import dataclasses
 import math
 from dataclasses import dataclass

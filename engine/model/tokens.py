@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.topologies import TYPES, get_topology
+from engine.kinematics.topologies import TYPES, get_topology
 
 PAD, BOS, EOS = 0, 1, 2
 TYPE_OFFSET = 3

@@ -1,9 +1,9 @@
 """The candidate-pool pipeline (paper Algorithms 1 and 2): a target curve in, a scored pool out.
 
 `synthesize(curve, ...)`:
-1. Target: the curve's DTW target (`engine.curves.target_points`, 200 points, user units) and
+1. Target: the curve's DTW target (`engine.curves.geometry.target_points`, 200 points, user units) and
    the model input (`engine.model.generator.prepare_curve`: canonical frame, 64 control points).
-2. Generation: every grid point of the strategy (`engine.sampling`) is decoded in ONE batched
+2. Generation: every grid point of the strategy (`engine.synthesis.sampling`) is decoded in ONE batched
    `Generator.decode` call: an affine point decodes the transformed control points
    ``affine.apply(ctrl)`` (one row), a crank point the original control points with its crank
    prefix (`crank_bins`), a dense point both; `mech_type` fixes the type prefix of every row.
@@ -18,14 +18,14 @@
 5. Scoring: DTW against the target (`engine.dtw_batch`; dtw_mode 'plain', or 'invariant': the
    minimum over start shifts of a closed path and both directions; default: invariant when
    the target is closed, plain otherwise), CV_s / J_hat (`engine.smoothness_batch`), the
-   extra metrics, then `engine.selection` (min-max scores, argmin, Pareto front).
+   extra metrics, then `engine.synthesis.selection` (min-max scores, argmin, Pareto front).
 6. Optional refinement (`refine=True`): bounded Nelder-Mead on the selected candidate's joints
    (module `_refine`), reported in `pool.refinement`.
 
 Generators: "model" (the shipped weights, `engine/data/generator.pt`, loaded once per process
 and path by `get_generator`), "retrieval" (nearest neighbours in a simulated database,
-`engine.retrieval.get_retrieval`: built and cached on first use), or any object with
-`Generator.decode`'s contract (a `Generator`, an `engine.retrieval.RetrievalGenerator`).
+`engine.synthesis.retrieval.get_retrieval`: built and cached on first use), or any object with
+`Generator.decode`'s contract (a `Generator`, an `engine.synthesis.retrieval.RetrievalGenerator`).
 """
 
 from __future__ import annotations
@@ -41,12 +41,12 @@ from types import MappingProxyType
 
 import numpy as np
 
-from engine.curves import _points, is_closed, load_curve, target_points
-from engine.dtw import dtw as dtw_one
-from engine.dtw import dtw_batch
-from engine.mechanism import Mechanism, MechanismError, validate
-from engine.metrics import (
-    _check_alpha,
+from engine.curves.geometry import as_points, is_closed, load_curve, target_points
+from engine.kinematics.mechanism import Mechanism, MechanismError, validate
+from engine.kinematics.simulation import simulate_batch
+from engine.kinematics.topologies import TYPES, get_topology
+from engine.metrics.dtw import dtw, dtw_batch
+from engine.metrics.smoothness import (
     smoothness,
     smoothness_batch,
     sparc,
@@ -54,7 +54,7 @@ from engine.metrics import (
     speed_profile,
     transmission_angle,
 )
-from engine.model import tokens as tk
+from engine.model import tokens
 from engine.model.generator import (
     DEFAULT_PATH,
     Generator,
@@ -63,19 +63,15 @@ from engine.model.generator import (
     prepare_curve,
     to_user,
 )
-from engine.pool import Pool, _ro, resolve_weights
-from engine.sampling import grid as grid_of
-from engine.selection import Weights
-from engine.simulation import simulate_batch
-from engine.topologies import TYPES, get_topology
+from engine.options import DTW_MODES, GENERATORS, MIN_POSES, check_alpha, check_steps
+from engine.synthesis.pool import Pool, read_only, resolve_weights
+from engine.synthesis.sampling import grid as sampling_grid
+from engine.synthesis.selection import Weights
 
-__all__ = ["DROP_REASONS", "DTW_MODES", "GENERATORS", "MIN_POSES", "get_generator", "synthesize"]
+__all__ = ["DROP_REASONS", "check_mech_type", "get_generator", "resolve_generator_spec", "synthesize"]
 
-DTW_MODES = ("plain", "invariant")
-GENERATORS = ("model", "retrieval")
 DROP_REASONS = ("invalid joints", "does not move", "too few poses", "non-finite score")
 MIN_MOVING = 4  # poses a mechanism must reach to count as moving (Motion.moves)
-MIN_POSES = 8  # poses a candidate needs to be scored
 REFINE_BOUND = 0.2  # refinement moves each joint coordinate within +-20% of the mechanism size
 REFINE_EVALS = 200  # refinement's budget of objective evaluations
 REFINE_PENALTY = 1e6  # objective of a refinement step that does not simulate
@@ -121,18 +117,19 @@ def check_mech_type(mech_type: str | None) -> str | None:
     if mech_type is None:
         return None
     try:
-        return TYPES[tk.type_index(mech_type)]
+        return TYPES[tokens.type_index(mech_type)]
     except (KeyError, TypeError, ValueError):
         raise ValueError(f"unknown mechanism type {mech_type!r}; choose one of: {', '.join(TYPES)}") from None
 
 
-def _resolve_generator(generator) -> Generator:
+def resolve_generator_spec(generator) -> Generator:
+    """The generator object of a `synthesize(generator=...)` argument (module doc)."""
     if isinstance(generator, Generator):
         return generator
     if generator == "model":
         return get_generator()
     if generator == "retrieval":
-        from engine.retrieval import get_retrieval
+        from engine.synthesis.retrieval import get_retrieval
 
         return get_retrieval()
     if isinstance(generator, str):
@@ -197,9 +194,9 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     """A scored, selected candidate pool for `curve` (module doc).
 
     curve: (m, 2) points in user units, or a curve file path (`engine.load_curve`).
-    strategy: 'affine' (56), 'crank' (56), 'combined' (112) or 'dense' (224), `engine.sampling`.
+    strategy: 'affine' (56), 'crank' (56), 'combined' (112) or 'dense' (224), `engine.synthesis.sampling`.
     generator: 'model', 'retrieval' or an object with `Generator.decode` (module doc).
-    preset / weights: `engine.selection.weights_for`
+    preset / weights: `engine.synthesis.selection.weights_for`
     (weights = w_c, or a Weights, overrides the preset). alpha: L_smooth's CV_s weight.
     mech_type: fix every candidate's type. refine: refine the selected candidate. seed: the
     sampling seed (None: torch's global RNG, not reproducible). dtw_mode: 'plain',
@@ -210,36 +207,63 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     FileNotFoundError when generator='model' and no weights file exists.
     """
     t_start = time.perf_counter()
-    grid = grid_of(strategy)
+    grid = sampling_grid(strategy)
     w = resolve_weights(preset, weights)
-    a = _check_alpha(alpha)
+    a = check_alpha(alpha)
     mech_type = check_mech_type(mech_type)
     if dtw_mode not in (None, *DTW_MODES):
         raise ValueError(f"unknown dtw_mode {dtw_mode!r}; choose one of: {', '.join(DTW_MODES)}")
-    if int(steps) != steps or steps < MIN_POSES:
-        raise ValueError(f"steps must be an integer >= {MIN_POSES}, got {steps!r}")
-    steps = int(steps)
+    steps = check_steps(steps)
     if isinstance(curve, (str, os.PathLike)):
         curve = load_curve(curve)
-    points = _points(curve, "curve")
-    gen = _resolve_generator(generator)
+    points = as_points(curve, "curve")
+    gen = resolve_generator_spec(generator)
     timings = {}
+    dropped = dict.fromkeys(DROP_REASONS, 0)
 
     t0 = time.perf_counter()
     closed = is_closed(points)
     mode = dtw_mode or ("invariant" if closed else "plain")
     with _one_blas_thread():
-        target = _ro(target_points(points, 200, closed))
+        target = read_only(target_points(points, 200, closed))
         inp = prepare_curve(points, closed)
     timings["prepare"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    tp = None if mech_type is None else tk.type_index(mech_type)
-    seq, type_idx, joints = _decode_grid(gen, inp, grid, tp, temperature, top_k, seed)
+    type_prefix = None if mech_type is None else tokens.type_index(mech_type)
+    seq, type_idx, joints = _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed)
     timings["decode"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    dropped = dict.fromkeys(DROP_REASONS, 0)
+    by_type = _map_rows(inp, grid, seq, type_idx, joints, dropped)
+    timings["map"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    kept = _simulate_rows(by_type, steps, dropped)
+    timings["simulate"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    parts = _score_rows(kept, grid, target, mode == "invariant", a, steps, dropped)
+    timings["score"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pool = Pool.build(parts, w, a, target=target, dtw_mode=mode, dropped=dropped, timings={},
+                      strategy=strategy, grid_size=len(grid), seed=seed, steps=steps,
+                      target_closed=closed)
+    timings["select"] = time.perf_counter() - t0
+
+    refinement = None
+    if refine and pool.selected is not None:
+        t0 = time.perf_counter()
+        refinement = _refine(pool)
+        timings["refine"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    return dataclasses.replace(pool, timings=timings, refinement=refinement)
+
+
+def _map_rows(inp, grid, seq, type_idx, joints, dropped) -> dict[str, list[tuple[int, np.ndarray]]]:
+    """Decoded rows in user units, grouped by type: type -> [(grid index, joints (n, 2))];
+    rows with invalid joints are counted in dropped['invalid joints']."""
     by_type: dict[str, list[tuple[int, np.ndarray]]] = {}
     for i, gp in enumerate(grid):
         g = to_user(inp, seq[i], int(type_idx[i]), joints[i], gp.affine)
@@ -247,10 +271,13 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
             dropped["invalid joints"] += 1
         else:
             by_type.setdefault(g.mech_type, []).append((i, g.joints))
-    timings["map"] = time.perf_counter() - t0
+    return by_type
 
-    t0 = time.perf_counter()
-    kept: dict[int, tuple] = {}  # grid index -> (type, joints, trajectory, poses, closed)
+
+def _simulate_rows(by_type, steps: int, dropped) -> dict[int, tuple]:
+    """grid index -> (type, joints, trajectory (T, 2), poses (T, n, 2), closed) of the rows
+    that move through at least MIN_POSES poses (one batched simulation per type)."""
+    kept: dict[int, tuple] = {}
     for t, rows in by_type.items():
         b = simulate_batch(t, np.stack([j for _, j in rows]), steps, check=False)
         cpl = get_topology(t).coupler
@@ -269,15 +296,16 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
                 dropped["does not move"] += 1
                 continue
             kept[i] = (t, j, traj, poses, bool(b.closed[k]))
-    timings["simulate"] = time.perf_counter() - t0
+    return kept
 
-    t0 = time.perf_counter()
+
+def _score_rows(kept, grid, target, invariant: bool, alpha: float, steps: int, dropped) -> list[dict]:
+    """The scored candidates' fields (`Pool.build`'s parts), in grid order."""
     order = sorted(kept)
     trajs = [kept[i][2] for i in order]
     if order:
-        d = dtw_batch(target, trajs, invariant=mode == "invariant",
-                      closed=np.array([kept[i][4] for i in order]))
-        sm = smoothness_batch(trajs, a)
+        d = dtw_batch(target, trajs, invariant=invariant, closed=np.array([kept[i][4] for i in order]))
+        sm = smoothness_batch(trajs, alpha)
         cv, jh = sm.cv_s, sm.j_hat
     else:
         d = cv = jh = np.zeros(0)
@@ -290,24 +318,10 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
         sm_, sp_, ta_ = _extra_metrics(traj, poses, t, steps)
         gp = grid[i]
         parts.append({"id": i, "strategy": gp.strategy, "params": gp.params,
-                      "mechanism": Mechanism(t, j), "trajectory": _ro(traj), "closed": cl,
+                      "mechanism": Mechanism(t, j), "trajectory": read_only(traj), "closed": cl,
                       "dtw": float(d[n]), "cv_s": float(cv[n]), "j_hat": float(jh[n]),
                       "speed_metric": sm_, "sparc": sp_, "transmission_angle": ta_})
-    timings["score"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    pool = Pool.build(parts, w, a, target=target, dtw_mode=mode, dropped=dropped, timings={},
-                      strategy=strategy, grid_size=len(grid), seed=seed, steps=steps,
-                      target_closed=closed)
-    timings["select"] = time.perf_counter() - t0
-
-    refinement = None
-    if refine and pool.selected is not None:
-        t0 = time.perf_counter()
-        refinement = _refine(pool)
-        timings["refine"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_start
-    return dataclasses.replace(pool, timings=timings, refinement=refinement)
+    return parts
 
 
 # ---- refinement ----------------------------------------------------------------------------
@@ -326,7 +340,7 @@ def _evaluate(pool: Pool, mech_type: str, joints: np.ndarray):
     traj = b.coupler[0, :nv]
     try:
         sm = smoothness(traj, pool.alpha)
-        d = dtw_one(pool.target, traj, invariant=pool.dtw_mode == "invariant",
+        d = dtw(pool.target, traj, invariant=pool.dtw_mode == "invariant",
                     closed=bool(b.closed[0]))
     except ValueError:
         return None
@@ -393,7 +407,7 @@ def _refine(pool: Pool, bound: float = REFINE_BOUND, max_evals: int = REFINE_EVA
         return MappingProxyType({
             "mechanism": mechanism, "dtw": float(d), "cv_s": float(cv), "j_hat": float(jh),
             "l_smooth": float(a * cv + (1 - a) * jh), "score": float(score_),
-            "closed": closed, "trajectory": _ro(traj)})
+            "closed": closed, "trajectory": read_only(traj)})
 
     before = summary(c.mechanism, r0, f0)
     return MappingProxyType({

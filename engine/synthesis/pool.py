@@ -1,13 +1,13 @@
 """The scored candidate pool: `Candidate`, `Pool`, re-selection and the pool's JSON/CSV rows.
 
-A `Pool` (built by `engine.pipeline.synthesize`) caches each candidate's raw objectives: DTW
+A `Pool` (built by `engine.synthesis.pipeline.synthesize`) caches each candidate's raw objectives: DTW
 to the target and the two smoothness components CV_s and J_hat. `Pool.reweight` re-selects
 from them (other weights, or another alpha recombining L_smooth = alpha CV_s + (1 - alpha)
 J_hat) with a few vectorized array operations: nothing is generated or simulated again.
 
-Scores follow the paper's Algorithm 1 exactly (`engine.selection`): min-max normalization of
+Scores follow the paper's Algorithm 1 exactly (`engine.synthesis.selection`): min-max normalization of
 DTW and L_smooth over the pool's candidates, S = w_c d~ + w_s l~, the selection is the
-argmin with `engine.selection.select`'s tie-break, and the Pareto flag is computed on the raw
+argmin with `engine.synthesis.selection.select`'s tie-break, and the Pareto flag is computed on the raw
 (DTW, L_smooth) pair. So anyone can recompute `score` from the `dtw` and `l_smooth` of the
 JSON output.
 """
@@ -23,13 +23,14 @@ from types import MappingProxyType
 
 import numpy as np
 
-from engine.mechanism import Mechanism, format_dsl
-from engine.metrics import _check_alpha, smoothness_loss
+from engine.kinematics.mechanism import Mechanism, format_dsl
+from engine.metrics.smoothness import smoothness_loss
 from engine.model.tokens import MAX_JOINTS
-from engine.sampling import PARAM_NAMES
-from engine.selection import Weights, pareto_mask, scores, select, weights_for
+from engine.options import check_alpha
+from engine.synthesis.sampling import PARAM_NAMES
+from engine.synthesis.selection import Weights, pareto_mask, scores, select, weights_for
 
-__all__ = ["CSV_COLUMNS", "Candidate", "Pool", "resolve_weights"]
+__all__ = ["CSV_COLUMNS", "Candidate", "Pool", "read_only", "resolve_weights"]
 
 CSV_COLUMNS = (
     ("id", "strategy") + PARAM_NAMES + ("type", "dsl")
@@ -45,7 +46,7 @@ class Candidate:
     """One scored candidate of a pool.
 
     id: the index of its grid point in the strategy's grid (stable under `Pool.reweight`;
-    `engine.sampling.grid(pool.strategy)[id]` is its query). strategy, params: the grid
+    `engine.synthesis.sampling.grid(pool.strategy)[id]` is its query). strategy, params: the grid
     point's strategy name and parameters. mechanism: the decoded mechanism, user units (affine
     rows already mapped back by the inverse transform). trajectory: (T, 2) read-only, the
     simulated coupler path, user units, one pose per equal crank step (T = the poses reached,
@@ -118,13 +119,14 @@ class Candidate:
 
 
 def resolve_weights(preset: str | None = None, weights: float | Weights | None = None) -> Weights:
-    """`engine.selection.weights_for(preset, w_c)`: `weights` (w_c, or a Weights) overrides the
+    """`engine.synthesis.selection.weights_for(preset, w_c)`: `weights` (w_c, or a Weights) overrides the
     preset's value; ValueError for an unknown preset or a w_c outside [0, 1]."""
     w_c = weights.w_c if isinstance(weights, Weights) else weights
     return weights_for(preset, w_c)
 
 
-def _ro(a) -> np.ndarray:
+def read_only(a) -> np.ndarray:
+    """A read-only float64 copy of `a` (any shape)."""
     a = np.array(a, dtype=np.float64)
     a.setflags(write=False)
     return a
@@ -174,9 +176,9 @@ class Pool:
 
     def __post_init__(self):
         if self._dtw is None:  # built from candidates (the cache is what reweight uses)
-            object.__setattr__(self, "_dtw", _ro([c.dtw for c in self.candidates]))
-            object.__setattr__(self, "_cv_s", _ro([c.cv_s for c in self.candidates]))
-            object.__setattr__(self, "_j_hat", _ro([c.j_hat for c in self.candidates]))
+            object.__setattr__(self, "_dtw", read_only([c.dtw for c in self.candidates]))
+            object.__setattr__(self, "_cv_s", read_only([c.cv_s for c in self.candidates]))
+            object.__setattr__(self, "_j_hat", read_only([c.j_hat for c in self.candidates]))
         object.__setattr__(self, "dropped", MappingProxyType(dict(self.dropped)))
         object.__setattr__(self, "timings", MappingProxyType(dict(self.timings)))
 
@@ -186,9 +188,9 @@ class Pool:
     def build(cls, parts: list[dict], weights: Weights, alpha: float, **kw) -> Pool:
         """A pool from unscored candidate fields (dicts of Candidate's fields but score,
         pareto, selected and l_smooth), scored and selected at `weights` and `alpha`."""
-        d = _ro([p["dtw"] for p in parts])
-        cv = _ro([p["cv_s"] for p in parts])
-        jh = _ro([p["j_hat"] for p in parts])
+        d = read_only([p["dtw"] for p in parts])
+        cv = read_only([p["cv_s"] for p in parts])
+        jh = read_only([p["j_hat"] for p in parts])
         loss, s, par, sel = _selection(d, cv, jh, weights, alpha)
         cands = tuple(Candidate(**p, l_smooth=float(loss[i]), score=float(s[i]),
                                 pareto=bool(par[i]), selected=i == sel)
@@ -234,7 +236,7 @@ class Pool:
         weights. alpha None keeps the pool's alpha. ValueError on bad values.
         """
         w = self.weights if preset is None and weights is None else resolve_weights(preset, weights)
-        a = self.alpha if alpha is None else _check_alpha(alpha)
+        a = self.alpha if alpha is None else check_alpha(alpha)
         loss, s, par, sel = _selection(self._dtw, self._cv_s, self._j_hat, w, a)
         rep = dataclasses.replace
         cands = tuple(rep(c, l_smooth=float(loss[i]), score=float(s[i]), pareto=bool(par[i]),

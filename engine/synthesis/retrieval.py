@@ -68,7 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_open
-from engine.model import tokens as tk
+from engine.model import tokens
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval"]
@@ -85,7 +85,7 @@ _MIN_SCALE = 1e-12
 
 # name -> (dtype, shape past N) of the stored arrays
 _ARRAYS = {"ctrl": (np.float16, (64, 2)), "closed": (np.bool_, ()), "type_idx": (np.int8, ()),
-           "tokens": (np.uint16, (tk.SEQ_LEN,)), "joints": (np.float32, (tk.MAX_JOINTS, 2))}
+           "tokens": (np.uint16, (tokens.SEQ_LEN,)), "joints": (np.float32, (tokens.MAX_JOINTS, 2))}
 
 Progress = Callable[[int, int], None]
 
@@ -114,7 +114,7 @@ def build_database(n: int = DEFAULT_N, *, progress: Progress | None = None,
         return np.concatenate([getattr(p, name) for p in parts]) if parts else None
 
     closed, type_idx = cat("closed"), cat("type_idx")
-    order = np.argsort(np.where(closed, 0, tk.N_TYPES) + type_idx, kind="stable")
+    order = np.argsort(np.where(closed, 0, tokens.N_TYPES) + type_idx, kind="stable")
     out = {"ctrl": cat("ctrl")[order], "closed": closed[order], "type_idx": type_idx[order],
            "tokens": cat("tokens")[order], "joints": cat("joints")[order]}
     return {k: np.ascontiguousarray(v, dtype=_ARRAYS[k][0]) for k, v in out.items()}
@@ -162,7 +162,7 @@ def _load(path: Path, n: int) -> tuple[dict[str, np.ndarray], dict]:
             raise ValueError(f"{k}: {arrays[k].dtype} {arrays[k].shape}")
     if record.get("crc32") != _crc(arrays):
         raise ValueError("checksum mismatch")
-    if np.any(arrays["type_idx"] < 0) or np.any(arrays["type_idx"] >= tk.N_TYPES):
+    if np.any(arrays["type_idx"] < 0) or np.any(arrays["type_idx"] >= tokens.N_TYPES):
         raise ValueError("type index out of range")
     return arrays, record
 
@@ -226,14 +226,14 @@ class RetrievalGenerator:
         self.crank = (self.joints[:, 1] - self.joints[:, 0]).astype(np.float64)
         self.sqnorm = np.einsum("ij,ij->i", self.ctrl, self.ctrl)
         self.record = dict(record or {})
-        key = np.where(self.closed, 0, tk.N_TYPES) + self.type_idx
+        key = np.where(self.closed, 0, tokens.N_TYPES) + self.type_idx
         if np.any(np.diff(key) < 0):
             raise ValueError("database entries must be sorted by (closed, type)")
-        edges = np.searchsorted(key, np.arange(2 * tk.N_TYPES + 1))
+        edges = np.searchsorted(key, np.arange(2 * tokens.N_TYPES + 1))
         self._slices = {}
-        for c, base in ((True, 0), (False, tk.N_TYPES)):
-            self._slices[(c, -1)] = (int(edges[base]), int(edges[base + tk.N_TYPES]))
-            for t in range(tk.N_TYPES):
+        for c, base in ((True, 0), (False, tokens.N_TYPES)):
+            self._slices[(c, -1)] = (int(edges[base]), int(edges[base + tokens.N_TYPES]))
+            for t in range(tokens.N_TYPES):
                 self._slices[(c, t)] = (int(edges[base + t]), int(edges[base + t + 1]))
 
     def __len__(self) -> int:
@@ -244,7 +244,7 @@ class RetrievalGenerator:
         if hi == lo and t >= 0:
             lo, hi = self._slices[(not closed, t)]
             if hi == lo:
-                raise ValueError(f"the retrieval database holds no {tk.TYPES[t]} entry")
+                raise ValueError(f"the retrieval database holds no {tokens.TYPES[t]} entry")
         if hi == lo:
             raise ValueError(f"the retrieval database holds no {'closed' if closed else 'open'} entry")
         return lo, hi
@@ -294,8 +294,8 @@ class RetrievalGenerator:
         if np.any(counts < 0):
             raise ValueError("n must be >= 0")
         n_rows = int(counts.sum())
-        tp, cp = tk.per_row_prefixes(n_rows, type_prefix, crank_prefix)
-        want = np.where(cp >= 0, tk.bin_centre(np.maximum(cp, 0)), np.nan)
+        tp, cp = tokens.per_row_prefixes(n_rows, type_prefix, crank_prefix)
+        want = np.where(cp >= 0, tokens.bin_centre(np.maximum(cp, 0)), np.nan)
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         # one query per (curve, type prefix): its rows, slice and shortlist size
@@ -315,7 +315,7 @@ class RetrievalGenerator:
         index = np.zeros(n_rows, np.int64)
         dist = np.zeros(n_rows)
         row_group = {}
-        for g, (c, g_rows) in enumerate(groups):
+        for g, (_closed, g_rows) in enumerate(groups):
             for r in g_rows:
                 row_group[int(r)] = g
         taken: dict[int, set] = {}

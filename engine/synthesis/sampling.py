@@ -6,7 +6,7 @@ it is) and a `crank` prefix (r, theta) (or None: the crank pin is sampled freely
 
 - `AFFINE_GRID` (56): rotations 0, 45, ..., 315 degrees (outer) x translations (0, 0),
   (0.3, 0), (-0.3, 0), (0, 0.3), (0, -0.3), (0.3, 0.3), (-0.3, -0.3) (inner) of the input in
-  the canonical frame: ``C~ = R_theta C + t`` (`engine.curves.Affine`); the decoded mechanism
+  the canonical frame: ``C~ = R_theta C + t`` (`engine.curves.geometry.Affine`); the decoded mechanism
   is mapped back by the inverse transform. params: rotation_deg, tx, ty.
 - `CRANK_GRID` (56): crank prefixes p(r, theta) = (r cos theta, r sin theta) (canonical units,
   relative to the crank's ground pivot) over radii 0.125, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0
@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from engine.curves import Affine
+from engine.curves.geometry import Affine
 
 __all__ = [
     "AFFINE_GRID", "CRANK_GRID", "COMBINED_GRID", "DENSE_GRID", "DENSE_RADII", "GRIDS",

@@ -24,10 +24,10 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
+
+from engine.options import DEFAULT_PRESET, PRESETS, check_w_c
 
 __all__ = [
     "PRESETS",
@@ -42,25 +42,8 @@ __all__ = [
     "pareto_mask",
 ]
 
-PRESETS: Mapping[str, float] = MappingProxyType({"curve": 1.0, "balanced": 0.5, "smooth": 0.0})
-"""Preset name -> w_c (w_s = 1 - w_c), as in the paper's preset table. Read-only."""
-
-DEFAULT_PRESET = "balanced"
-
 SCORE_TIE_TOL = 1e-12
 """Scores within this (absolute; scores lie in [0, 1]) of the minimum count as tied."""
-
-
-def _check_w_c(w_c: object) -> float:
-    """Return ``w_c`` as a float in [0, 1], or raise ValueError."""
-    if isinstance(w_c, Weights):
-        return w_c.w_c
-    if isinstance(w_c, bool) or not isinstance(w_c, numbers.Real):
-        raise ValueError(f"w_c must be a real number in [0, 1], got {w_c!r}")
-    value = float(w_c)
-    if not math.isfinite(value) or not 0.0 <= value <= 1.0:
-        raise ValueError(f"w_c must be a finite number in [0, 1], got {w_c!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -96,7 +79,7 @@ def weights_for(preset: str | None = None, w_c: float | None = None) -> Weights:
     name = DEFAULT_PRESET if preset is None else preset
     if not isinstance(name, str) or name not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
-    value = PRESETS[name] if w_c is None else _check_w_c(w_c)
+    value = PRESETS[name] if w_c is None else (w_c.w_c if isinstance(w_c, Weights) else check_w_c(w_c))
     return Weights(w_c=value, w_s=1.0 - value)
 
 
@@ -149,7 +132,7 @@ def scores(dtw: object, smooth: object, w_c: float | Weights) -> np.ndarray:
     ``w_c`` is a float in [0, 1] or a `Weights`. Raises ValueError on invalid input.
     """
     d, s = _as_pair(dtw, smooth)
-    wc = _check_w_c(w_c)
+    wc = (w_c.w_c if isinstance(w_c, Weights) else check_w_c(w_c))
     return wc * minmax(d) + (1.0 - wc) * minmax(s)
 
 

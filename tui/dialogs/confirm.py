@@ -26,7 +26,7 @@ class Dialogs:
         self.push_screen(HelpScreen(self.BINDINGS))
 
     def action_open(self) -> None:
-        from tui.screens.open import OpenScreen
+        from tui.dialogs.open import OpenScreen
 
         def opened(path: Path | None) -> None:
             if path is not None:
@@ -35,7 +35,7 @@ class Dialogs:
         self.push_screen(OpenScreen(self.curve_path), opened)
 
     def action_export(self) -> None:
-        from tui.screens.export import ExportScreen
+        from tui.dialogs.export import ExportScreen
 
         if self.pool is None:
             return

@@ -12,7 +12,7 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Input, Label
 
-from tui.screens.open import PathDialog
+from tui.dialogs.open import PathDialog
 
 
 class ConfirmScreen(ModalScreen[bool]):

@@ -75,7 +75,7 @@ def describe(cand, pool, refinement=None) -> Group:
 
 
 def _dsl(mech) -> str:
-    from engine.mechanism import format_dsl
+    from engine.kinematics.mechanism import format_dsl
 
     return format_dsl(mech)
 

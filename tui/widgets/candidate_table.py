@@ -16,7 +16,7 @@ from textual.binding import Binding, BindingType
 from textual.message import Message
 from textual.widgets import DataTable
 
-from engine.sampling import describe
+from engine.synthesis.sampling import describe
 from tui.widgets.fast_table import Cell, FastTable
 
 # (key, label, numeric); numeric columns are right-aligned

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.metrics import speed_profile
+from engine.metrics.smoothness import speed_profile
 from tui.widgets.cached_plot import CachedPlot
 from tui.widgets.pareto_plot import theme_rgb, thin
 

@@ -11,7 +11,7 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
 from textual.widgets import Label, Sparkline
 
-from engine.metrics import speed_profile
+from engine.metrics.smoothness import speed_profile
 
 ROWS = ("selected", "highlighted")
 PRESET_ROWS = ("curve", "balanced", "smooth")

@@ -1,0 +1,1 @@
+"""Evaluation: the study (Table 1), model quality, sampling tuning and weight export."""

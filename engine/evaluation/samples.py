@@ -1,0 +1,206 @@
+"""The study's per-sample work and its files: a leaf that the run (`engine.evaluation.study`),
+the backends and the report all import.
+
+Every function is a pure function of (sample, settings): results never depend on where they
+run. A worker process of the process pool or of a Dask cluster holds one generator, set once
+by `init_worker` (the process's own state, `WORKER`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pickle
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from engine.options import GENERATORS, PRESETS
+from engine.synthesis.pipeline import get_generator, resolve_generator_spec, synthesize
+from engine.synthesis.selection import select, weights_for
+
+__all__ = ["FORMAT", "GRID_SIZE", "RESULTS", "ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyResult",
+           "WORKER", "check_strategies", "compute_sample", "init_worker", "load_results",
+           "load_valset", "one_torch_thread", "resolve_generator", "sample_conditions",
+           "sample_pool", "set_threads", "target_of"]
+
+STUDY_STRATEGIES = ("affine", "crank", "combined")
+ROW_CONDITIONS = ("random", "random_mean", "curve", "balanced", "smooth")
+"""Conditions of samples.csv and the table, in order (random_mean: the random expectation)."""
+GRID_SIZE = 112  # grid points decoded and evaluated per sample (the combined grid)
+RESULTS = "results.jsonl"
+FORMAT = "smoothsynth-study-1"
+
+
+# ---- inputs -----------------------------------------------------------------------------
+
+def load_valset(valset=None) -> dict:
+    """The validation set's arrays: `valset` itself when it is a dict, else
+    `engine.model.make_valset.load(path)` (default: the shipped engine/data/valset.npz)."""
+    if isinstance(valset, dict):
+        return valset
+    from engine.model import make_valset
+
+    return make_valset.load() if valset is None else make_valset.load(valset)
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """Run the enclosed work with torch on one thread, as the study's workers do (so that
+    every backend computes the same numbers); the caller's setting is restored after."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def target_of(valset: dict, i: int) -> np.ndarray:
+    """Sample i's target curve: its first n_valid points, (n, 2) float64 (canonical units)."""
+    return np.asarray(valset["curve"][i, : int(valset["n_valid"][i])], dtype=np.float64)
+
+
+# ---- per-sample work (runs in a worker: engine.evaluation.backends) ----------------------------
+
+def sample_pool(i: int, curve: np.ndarray, params: dict, gen):
+    """Sample i's combined pool (`engine.synthesize`; params: seed, alpha, dtw_mode, steps)."""
+    return synthesize(curve, strategy="combined", generator=gen, preset="curve",
+                      alpha=params["alpha"], seed=params["seed"] + i, dtw_mode=params["dtw_mode"],
+                      steps=params["steps"])
+
+
+def compute_sample(i: int, curve: np.ndarray, params: dict, gen) -> dict:
+    """The result record of sample i: its combined pool's raw objectives (module doc)."""
+    t0 = time.perf_counter()
+    try:
+        pool = sample_pool(i, curve, params, gen)
+    except ValueError as exc:  # a curve the pipeline cannot use: recorded, not retried
+        return {"sample": i, "error": " ".join(str(exc).split()), "grid": GRID_SIZE,
+                "seconds": time.perf_counter() - t0}
+    c = pool.candidates
+    return {"sample": i, "grid": pool.grid_size, "ids": [x.id for x in c],
+            "strategy": [x.strategy for x in c], "dtw": [x.dtw for x in c],
+            "l_smooth": [x.l_smooth for x in c], "cv_s": [x.cv_s for x in c],
+            "j_hat": [x.j_hat for x in c], "dropped": {k: v for k, v in pool.dropped.items() if v},
+            "seconds": time.perf_counter() - t0}
+
+
+# ---- conditions -------------------------------------------------------------------------
+
+def sample_conditions(rec: dict, strategy: str, seed: int) -> dict:
+    """condition -> (dtw, l_smooth, candidate id or None) of one sample and strategy, and
+    'candidates' -> the strategy's pool size. Values are None for an empty pool."""
+    k = STUDY_STRATEGIES.index(strategy)
+    if "error" in rec:
+        ids, d, l = [], np.zeros(0), np.zeros(0)
+    else:
+        keep = [j for j, s in enumerate(rec["strategy"]) if strategy == "combined" or s == strategy]
+        ids = [rec["ids"][j] for j in keep]
+        d = np.asarray([rec["dtw"][j] for j in keep], np.float64)
+        l = np.asarray([rec["l_smooth"][j] for j in keep], np.float64)
+    out = {"candidates": len(ids)}
+    if not ids:
+        return out | dict.fromkeys(ROW_CONDITIONS, (None, None, None))
+    r = int(np.random.default_rng([seed, int(rec["sample"]), k]).integers(len(ids)))
+    out["random"] = (float(d[r]), float(l[r]), ids[r])
+    out["random_mean"] = (float(d.mean()), float(l.mean()), None)
+    for preset in PRESETS:
+        j = select(d, l, weights_for(preset))
+        out[preset] = (float(d[j]), float(l[j]), ids[j])
+    return out
+
+
+# ---- results file -----------------------------------------------------------------------
+
+def load_results(path) -> tuple[dict | None, dict[int, dict]]:
+    """(header or None, sample -> record) of a results file; a torn last line (a run killed
+    mid-write) is cut off the file. ValueError for a file that is not a study's results."""
+    path = Path(path)
+    if not path.exists():
+        return None, {}
+    raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    good = len(raw) if raw.endswith(b"\n") or not raw else len(raw) - len(lines[-1])
+    if good != len(raw):
+        with open(path, "r+b") as fh:  # drop the torn line
+            fh.truncate(good)
+        lines = raw[:good].split(b"\n")
+    header, records = None, {}
+    for n, line in enumerate(x for x in lines if x.strip()):
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: line {n + 1} is not JSON ({exc.msg})") from None
+        if n == 0:
+            if obj.get("format") != FORMAT:
+                raise ValueError(f"{path}: not a smoothsynth study results file")
+            header = obj
+        else:
+            records[int(obj["sample"])] = obj
+    return header, records
+
+
+@dataclass
+class StudyResult:
+    """What `run_study` computed and wrote: records (sample order), the report's table and
+    headlines (`engine.evaluation.report`), run info (run.json) and the files written."""
+
+    records: list[dict]
+    table: list[dict]
+    headlines: list[dict]
+    run: dict
+    files: dict[str, Path] = field(default_factory=dict)
+    computed: list[int] = field(default_factory=list)
+
+
+def resolve_generator(generator, model):
+    """(generator object, label) of the run's generator argument."""
+    if isinstance(generator, str):
+        if generator not in GENERATORS:
+            raise ValueError(f"generator {generator!r} is not available; choose one of: "
+                             f"{', '.join(GENERATORS)}")
+        return (get_generator(model) if generator == "model" else resolve_generator_spec(generator)), generator
+    return generator, "custom"
+
+
+def check_strategies(strategies) -> tuple[str, ...]:
+    strategies = tuple(strategies)
+    bad = [s for s in strategies if s not in STUDY_STRATEGIES]
+    if bad or not strategies or len(set(strategies)) != len(strategies):
+        raise ValueError(f"strategies must be distinct names among {', '.join(STUDY_STRATEGIES)}, "
+                         f"got {', '.join(strategies) or 'none'}")
+    return strategies
+
+
+
+# ---- worker processes ------------------------------------------------------------------
+
+WORKER: dict = {}
+"""A worker process's own state: its generator ('gen'), set once by `init_worker`, and the Dask
+plugin's token ('token')."""
+
+
+def set_threads() -> None:
+    """torch and numba on one thread in this process."""
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        pass
+
+
+def init_worker(gen_bytes: bytes) -> None:
+    """Process-pool initializer / Dask plugin setup: one thread, the generator unpickled once."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    set_threads()
+    WORKER["gen"] = pickle.loads(gen_bytes)

@@ -1,0 +1,1 @@
+"""Metrics: DTW (plain and invariant) and the smoothness loss with its extra metrics."""

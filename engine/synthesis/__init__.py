@@ -1,0 +1,1 @@
+"""Synthesis: sampling grids, selection, the candidate pool, the pipeline and the retrieval generator."""

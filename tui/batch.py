@@ -1,0 +1,361 @@
+"""The batch commands of the console script: `select`, `simulate`, `evaluate`, `train`.
+
+They import no textual (an import contract in pyproject.toml checks it), so they start fast
+and run on machines without a terminal. A user mistake prints one line on stderr and returns
+ExitCode.USAGE; nothing is written then (outputs go through a temporary file and a rename).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from enum import IntEnum
+
+__all__ = ["ExitCode", "evaluate", "fail", "print_pool", "print_study", "retrieval_generator",
+           "select", "simulate", "train"]
+
+
+class ExitCode(IntEnum):
+    """The console script's exit codes (part of its interface)."""
+
+    OK = 0
+    FAILURE = 1
+    USAGE = 2
+
+
+def fail(message) -> int:
+    """Print `message` as one line on stderr; ExitCode.USAGE."""
+    print(f"smoothsynth: {' '.join(str(message).split())}", file=sys.stderr)
+    return ExitCode.USAGE
+
+
+def evaluate(args) -> int:
+    """`smoothsynth evaluate`: the study (or one sample's figures) with a progress bar."""
+    import math
+
+    if not (math.isfinite(args.alpha) and 0.0 <= args.alpha <= 1.0):
+        return fail(f"--alpha must lie in [0, 1], got {args.alpha:g}")
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
+                "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
+    try:
+        from engine.model.checkpoint import ModelFileError
+        from engine.synthesis.pipeline import get_generator
+
+        if args.generator == "model":
+            get_generator(args.model)  # a missing or broken file: one line, before any work
+    except (FileNotFoundError, ModelFileError) as exc:
+        return fail(exc)
+    from rich.console import Console
+
+    console = Console()
+    if not console.is_terminal:  # a log or a pipe: room for the table
+        console.width = max(console.width, 120)
+    if args.figures is not None:
+        from engine.evaluation.figures import make_figures
+
+        try:
+            fig = make_figures(args.out, args.figures, **settings)
+        except ValueError as exc:
+            return fail(exc)
+        print(fig["text"])
+        if fig["png"]:
+            console.print(f"PNG figures skipped: {fig['png']}", markup=False, soft_wrap=True)
+        console.print("wrote " + ", ".join(str(p) for p in fig["files"]), markup=False, soft_wrap=True)
+        return ExitCode.OK
+
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    from engine.evaluation.study import run_study
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[info]}"), console=console) as bar:
+        task = bar.add_task("evaluate", total=args.samples, info="starting")
+
+        def show(done, total, rate, eta) -> None:
+            left = "" if eta is None else f", {int(eta) // 60}:{int(eta) % 60:02d} left"
+            bar.update(task, completed=done, total=total, info=f"{rate:.0f} candidates/s{left}")
+
+        try:
+            res = run_study(args.out, samples=args.samples, workers=args.workers,
+                            scheduler=args.scheduler, progress=show, **settings)
+        except (ValueError, ImportError) as exc:
+            bar.stop()
+            return fail(exc)
+        except OSError as exc:  # e.g. a scheduler that does not answer, an unwritable folder
+            bar.stop()
+            return fail(f"{args.scheduler or args.out}: {exc}")
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"smoothsynth: interrupted; finished samples are in {args.out}/results.jsonl, "
+                  "run the same command again to resume", file=sys.stderr)
+            return ExitCode.FAILURE
+    print_study(console, res)
+    return ExitCode.OK
+
+
+def print_study(console, res) -> None:
+    from rich import box
+    from rich.table import Table
+
+    from engine.evaluation.report import CONDITION_LABELS, format_headline
+
+    def f(x, nd):
+        return "-" if x is None else f"{x:.{nd}f}"
+
+    run = res.run
+    table = Table(title=f"Median DTW ({run['settings']['dtw_mode']}) and L_smooth [IQR], "
+                        f"N = {len(res.records)} (paper Table 1: N = 500)", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    for col in ("strategy", "condition", "DTW [IQR]", "L_smooth [IQR]", "paper", "paper"):
+        table.add_column(col, justify="left" if col in ("strategy", "condition") else "right", no_wrap=True)
+    labels = {**CONDITION_LABELS, "random_mean": "E(random)"}
+    last = None
+    for r in res.table:
+        table.add_row(r["strategy"] if r["strategy"] != last else "", labels[r["condition"]],
+                      f"{f(r['dtw_median'], 3)} [{f(r['dtw_q25'], 2)}, {f(r['dtw_q75'], 2)}]",
+                      f"{f(r['l_smooth_median'], 3)} [{f(r['l_smooth_q25'], 3)}, {f(r['l_smooth_q75'], 3)}]",
+                      f(r["paper_dtw_median"], 3), f(r["paper_l_smooth_median"], 3))
+        last = r["strategy"]
+    console.print(table)
+    for h in res.headlines:
+        style = "green" if h["meets"] else "red" if h["meets"] is False else None
+        console.print(format_headline(h), style=style, markup=False, highlight=False, soft_wrap=True)
+    rate = run["candidates_per_s"]
+    console.print(f"{run['samples_computed']} samples computed, {run['samples_resumed']} resumed; "
+                  f"{run['candidates_evaluated']} candidates evaluated"
+                  + (f", {rate:.0f} candidates/s" if rate else "")
+                  + f"; {run['wall_s']:.1f} s ({run['settings']['backend']})",
+                  soft_wrap=True)
+    if run["errors"]:
+        console.print(f"{len(run['errors'])} samples failed: see {res.files['run']}", style="yellow")
+    console.print("wrote " + ", ".join(str(res.files[k]) for k in ("table_md", "table_csv", "samples", "run")),
+                  markup=False, soft_wrap=True)
+
+
+def train(args) -> int:
+    """`smoothsynth train`: train or resume with a progress bar."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from engine.model.train import train as train_model
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeRemainingColumn(), TextColumn("{task.fields[info]}")) as bar:
+        task = bar.add_task("training", total=args.steps, info="")
+
+        def show(info: dict) -> None:
+            text = f"loss {info['loss']:.3f} {info['samples_per_s']:.0f}/s" if "loss" in info else ""
+            if "val" in info:
+                text += " | val " + " ".join(f"{k} {v:.3f}" for k, v in info["val"].items())
+                bar.console.print(f"step {info['step']}: {text}")
+            bar.update(task, completed=info["step"], info=text)
+
+        rec = train_model(args.out_dir, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                    seed=args.seed, resume=not args.no_resume, val_every=args.val_every,
+                    ckpt_every=args.ckpt_every, progress=show)
+    print(f"done: {rec.get('step')} steps; weights in {args.out_dir}/model.pt")
+    return ExitCode.OK
+
+
+def simulate(args) -> int:
+    """`smoothsynth simulate`: coupler paths of mechanisms from a file."""
+    import numpy as np
+
+    import engine
+    from engine.atomic import atomic_open
+    from engine.kinematics.mechanism_io import MechFileError, load_mechanisms
+
+    if args.steps < 4:
+        print(f"smoothsynth: --steps must be >= 4, got {args.steps}", file=sys.stderr)
+        return ExitCode.USAGE
+    try:
+        mechs = load_mechanisms(args.mechs)
+    except MechFileError as exc:
+        print(f"smoothsynth: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    motions = [engine.simulate(m, steps=args.steps) for m in mechs]
+
+    def write(fh) -> None:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["id", "type", "closed", "step", "crank_deg", "x", "y"])
+        for i, (m, mo) in enumerate(zip(mechs, motions)):
+            for k, (angle, (x, y)) in enumerate(zip(np.degrees(mo.crank_angles), mo.coupler)):
+                w.writerow([i, m.mech_type, int(mo.closed), k, f"{angle:.6g}", repr(float(x)), repr(float(y))])
+
+    if args.out:
+        try:
+            with atomic_open(args.out, newline="") as fh:
+                write(fh)
+        except OSError as exc:
+            print(f"smoothsynth: {args.out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+            return ExitCode.USAGE
+    else:
+        write(sys.stdout)
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{len(mechs)} mechanisms, {args.steps} steps per crank turn")
+    for col in ("id", "type", "closed", "poses", "crank range (deg)", "L_smooth"):
+        table.add_column(col, justify="right" if col not in ("type",) else "left")
+    for i, (m, mo) in enumerate(zip(mechs, motions)):
+        deg = np.degrees(mo.crank_angles)
+        loss = f"{engine.smoothness(mo.coupler).loss:.4f}" if mo.moves else "-"
+        table.add_row(str(i), m.mech_type, "yes" if mo.closed else "no", str(mo.n_valid),
+                      f"{deg[0]:.0f} .. {deg[-1]:.0f}", loss)
+    Console(stderr=not args.out).print(table)
+    return ExitCode.OK
+
+
+def retrieval_generator():
+    """`engine.synthesis.retrieval.get_retrieval`, with a rich progress bar on stderr while its database
+    is built (first use only; a cached database loads silently)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from engine.synthesis.retrieval import get_retrieval
+
+    state = {}
+
+    def show(done: int, total: int) -> None:
+        if "bar" not in state:
+            state["bar"] = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                    TimeRemainingColumn(), console=Console(stderr=True))
+            state["bar"].start()
+            state["task"] = state["bar"].add_task("building the retrieval database (once)", total=total)
+        state["bar"].update(state["task"], completed=done)
+
+    try:
+        return get_retrieval(progress=show)
+    finally:
+        if "bar" in state:
+            state["bar"].stop()
+
+
+def _check_select(args):
+    """(mech_type, curve, generator) of `smoothsynth select`'s arguments; a str (the message)
+    for a user mistake."""
+    from pathlib import Path
+
+    import engine
+    from engine.model.checkpoint import ModelFileError
+    from engine.synthesis.pipeline import check_mech_type, get_generator
+
+    for name, value in (("--weight", args.weight), ("--alpha", args.alpha)):
+        if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            return f"{name} must lie in [0, 1], got {value:g}"
+    try:
+        mech_type = check_mech_type(args.type)
+    except ValueError as exc:
+        return str(exc)
+    if args.csv == "-" and args.json == "-":
+        return "only one of --csv and --json can write to standard output"
+    for opt, out in (("--csv", args.csv), ("--json", args.json)):
+        if out and out != "-" and not Path(out).resolve().parent.is_dir():
+            return f"{opt} {out}: no such directory"
+    try:
+        curve = engine.load_curve(args.curve)
+    except engine.CurveError as exc:
+        return str(exc)
+    if args.generator == "retrieval":
+        if args.model:
+            return "--model applies to --generator model only"
+        return mech_type, curve, retrieval_generator()
+    try:
+        return mech_type, curve, get_generator(args.model)
+    except (FileNotFoundError, ModelFileError) as exc:
+        return str(exc)
+
+
+def _write_outputs(args, pool) -> str | None:
+    """Write the CSV / JSON outputs asked for (atomically); the message of a failure."""
+    import json
+
+    from engine.atomic import atomic_open
+
+    def write_csv(fh) -> None:
+        pool.write_csv(fh, args.selected_only)
+
+    text = json.dumps(pool.to_dict(args.selected_only), allow_nan=False) + "\n" if args.json else None
+    for out, write in ((args.csv, write_csv), (args.json, lambda fh: fh.write(text))):
+        if not out:
+            continue
+        if out == "-":
+            write(sys.stdout)
+            sys.stdout.flush()
+            continue
+        try:
+            with atomic_open(out, newline="") as fh:
+                write(fh)
+        except OSError as exc:
+            return f"{out}: cannot write ({exc.strerror or exc})"
+    return None
+
+
+def select(args) -> int:
+    """`smoothsynth select`: synthesize, score and select; print the Pareto set, write outputs."""
+    from engine.synthesis.pipeline import synthesize
+
+    checked = _check_select(args)
+    if isinstance(checked, str):
+        return fail(checked)
+    mech_type, curve, gen = checked
+    try:
+        pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
+                          weights=args.weight, alpha=args.alpha, mech_type=mech_type,
+                          refine=args.refine, seed=args.seed, dtw_mode=args.dtw_mode)
+    except ValueError as exc:  # e.g. a curve the fit cannot use
+        return fail(exc)
+    if pool.selected is None:
+        lost = ", ".join(f"{k} {v}" for k, v in pool.dropped.items() if v)
+        print(f"smoothsynth: no candidate survived ({lost}); nothing written", file=sys.stderr)
+        return ExitCode.FAILURE
+    problem = _write_outputs(args, pool)
+    if problem is not None:
+        return fail(problem)
+    print_pool(pool, stderr="-" in (args.csv, args.json))
+    return ExitCode.OK
+
+
+def print_pool(pool, stderr: bool) -> None:
+    """The pool's Pareto set, its selection and refinement as a table (stderr or stdout)."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    import engine
+    from engine.synthesis.sampling import describe
+
+    w = pool.weights
+    dropped = sum(pool.dropped.values())
+    table = Table(title=f"Pareto set: {len(pool.pareto_indices)} of {len(pool)} candidates "
+                        f"({pool.strategy}: {pool.grid_size} sampled, {dropped} dropped)",
+                  caption=f"DTW {pool.dtw_mode}; w_c {w.w_c:g}, w_s {w.w_s:g}, alpha {pool.alpha:g}; "
+                          f"* selected; {pool.timings['total']:.2f} s", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    mixed = pool.strategy == "combined"  # else the title names every candidate's strategy
+    for col in ("", "id", *(("strategy",) if mixed else ()), "grid point", "type", "DTW",
+                "L_smooth", "score"):
+        table.add_column(col, justify="left" if col in ("strategy", "grid point", "type") else "right",
+                         no_wrap=True)
+    for i in pool.pareto_indices:
+        c = pool.candidates[i]
+        table.add_row("*" if c.selected else "", str(c.id), *((c.strategy,) if mixed else ()),
+                      describe(c.params), c.mech_type, f"{c.dtw:.3f}", f"{c.l_smooth:.4f}",
+                      f"{c.score:.4f}", style="bold" if c.selected else None)
+    console = Console(stderr=stderr)
+    console.print(table)
+    c = pool.selected
+    console.print(f"selected: id {c.id} ({c.strategy} {describe(c.params)}) {engine.format_dsl(c.mechanism)}")
+    if pool.refinement is not None:
+        r = pool.refinement
+        b, a = r["before"], r["after"]
+        console.print(f"refined ({r['n_evals']} evaluations, {r['seconds']:.2f} s): score {b['score']:.4f} -> "
+                      f"{a['score']:.4f}, DTW {b['dtw']:.4f} -> {a['dtw']:.4f}, L_smooth "
+                      f"{b['l_smooth']:.4f} -> {a['l_smooth']:.4f}")

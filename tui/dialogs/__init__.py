@@ -1,0 +1,1 @@
+"""Modal screens: open a curve, export, confirm."""
