@@ -122,13 +122,22 @@ def round_length(span: float) -> float:
 
 @dataclass(frozen=True)
 class SvgFrame:
-    """Maps user coordinates (y up) to SVG coordinates (y down): X = x - left, Y = top - y."""
+    """Maps user coordinates (y up) to SVG pixels (y down): X = k (x - left), Y = k (top - y).
+
+    One uniform scale k for both axes keeps the drawing to scale; pixel-sized coordinates
+    keep text legible in every renderer (fonts of a fraction of a unit are not).
+    """
 
     left: float
     top: float
+    scale: float
 
     def xy(self, point) -> tuple[str, str]:
-        return _fmt(float(point[0]) - self.left), _fmt(self.top - float(point[1]))
+        return self.len(float(point[0]) - self.left), self.len(self.top - float(point[1]))
+
+    def len(self, length: float) -> str:
+        """A length in user units, in SVG pixels."""
+        return _fmt(self.scale * length)
 
     def points(self, xy) -> str:
         return " ".join(",".join(self.xy(p)) for p in np.asarray(xy))
@@ -146,21 +155,22 @@ def svg_text(mechanism: Mechanism, coupler_path, target, *, title: str | None = 
     span = max(xmax - xmin, ymax - ymin, 1e-12)
     pad, band = MARGIN * span, 0.14 * span  # band: below the data, scale bar and legend
     xmax = max(xmax, xmin + span)  # room for the legend beside the scale bar
-    frame = SvgFrame(xmin - pad, ymax + pad + (0.08 * span if title else 0.0))
-    width, height = xmax + pad - frame.left, frame.top - (ymin - pad - band)
+    left, top = xmin - pad, ymax + pad + (0.08 * span if title else 0.0)
+    width, height = xmax + pad - left, top - (ymin - pad - band)
+    frame = SvgFrame(left, top, SVG_WIDTH_PX / width)
     stroke, font = 0.004 * span, 0.035 * span
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {_fmt(width)} {_fmt(height)}" '
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {frame.len(width)} {frame.len(height)}" '
            f'width="{SVG_WIDTH_PX}" height="{_fmt(SVG_WIDTH_PX * height / width)}" '
-           f'font-family="sans-serif" font-size="{_fmt(font)}">',
-           f'<rect width="{_fmt(width)}" height="{_fmt(height)}" fill="white"/>']
+           f'font-family="sans-serif" font-size="{frame.len(font)}">',
+           f'<rect width="{frame.len(width)}" height="{frame.len(height)}" fill="white"/>']
     if title:
-        out.append(f'<text id="title" x="{_fmt(pad)}" y="{_fmt(pad + font)}" '
-                   f'font-size="{_fmt(1.3 * font)}">{escape(title)}</text>')
+        out.append(f'<text id="title" x="{frame.len(pad)}" y="{frame.len(pad + font)}" '
+                   f'font-size="{frame.len(1.3 * font)}">{escape(title)}</text>')
     out.append(f'<polyline id="target" points="{frame.points(sc.target)}" fill="none" '
-               f'{TARGET_STYLE.format(w=_fmt(2 * stroke), d=_fmt(4 * stroke), g=_fmt(3 * stroke))}/>')
+               f'{_target_style(frame, stroke)}/>')
     tag = "polygon" if sc.closed else "polyline"
     out.append(f'<{tag} id="coupler_path" points="{frame.points(sc.coupler_path)}" fill="none" '
-               f'{PATH_STYLE.format(w=_fmt(1.5 * stroke))}/>')
+               f'{_path_style(frame, stroke)}/>')
     out += _svg_linkage(sc, frame, stroke)
     out += _svg_scale_bar(frame, xmin, ymin - pad - 0.05 * span, span, stroke, units)
     out += _svg_legend(frame, xmin + 0.4 * span, ymin - pad - 0.05 * span, span, stroke)
@@ -168,35 +178,42 @@ def svg_text(mechanism: Mechanism, coupler_path, target, *, title: str | None = 
     return "\n".join(out) + "\n"
 
 
-TARGET_STYLE = 'stroke="#888888" stroke-width="{w}" stroke-dasharray="{d} {g}"'
-PATH_STYLE = 'stroke="#1f77b4" stroke-width="{w}"'
+def _target_style(frame: SvgFrame, stroke: float) -> str:
+    return (f'stroke="#888888" stroke-width="{frame.len(2 * stroke)}" '
+            f'stroke-dasharray="{frame.len(4 * stroke)} {frame.len(3 * stroke)}"')
+
+
+def _path_style(frame: SvgFrame, stroke: float) -> str:
+    return f'stroke="#1f77b4" stroke-width="{frame.len(1.5 * stroke)}"'
 
 
 def _svg_linkage(sc: Scene, frame: SvgFrame, stroke: float) -> list[str]:
     geo, p, r = sc.geometry, sc.points, sc.radius
-    w = _fmt(stroke)
+    w = frame.len(stroke)
     out = ['<g id="linkage" stroke="black" stroke-linejoin="round">']
     for _, a, b in geo.sliders:
         out.append(f'<polyline class="slot" points="{frame.points(p[[a, b]])}" fill="none" '
-                   f'stroke="#555555" stroke-width="{_fmt(2.5 * stroke)}"/>')
+                   f'stroke="#555555" stroke-width="{frame.len(2.5 * stroke)}"/>')
     for pivot in geo.ground:
         for k, mark in enumerate(ground_mark(p[pivot], r)):
             fill = "#bbbbbb" if k == 0 else "none"
-            out.append(f'<polyline class="ground" points="{frame.points(mark)}" fill="{fill}" stroke-width="{w}"/>')
+            out.append(f'<polyline class="ground" points="{frame.points(mark)}" fill="{fill}" '
+                       f'stroke-width="{w}"/>')
     for link in geo.links:
         if len(link) == 3:
             out.append(f'<polygon class="link ternary" points="{frame.points(p[list(link)])}" '
-                       f'fill="#f4c27a" fill-opacity="0.85" stroke-width="{_fmt(2 * stroke)}"/>')
+                       f'fill="#f4c27a" fill-opacity="0.85" stroke-width="{frame.len(2 * stroke)}"/>')
         else:
             out.append(f'<polyline class="link binary" points="{frame.points(p[list(link)])}" fill="none" '
-                       f'stroke-width="{_fmt(3 * stroke)}" stroke-linecap="round"/>')
+                       f'stroke-width="{frame.len(3 * stroke)}" stroke-linecap="round"/>')
     for slider in geo.sliders:
         out.append(f'<polygon class="slider" points="{frame.points(slider_block(p, slider, r)[:4])}" '
                    f'fill="#dddddd" stroke-width="{w}"/>')
     for j, point in enumerate(p):
         cx, cy = frame.xy(point)
         fill = "#d62728" if j == geo.coupler else "white"
-        out.append(f'<circle class="joint" cx="{cx}" cy="{cy}" r="{_fmt(1.5 * r)}" fill="{fill}" stroke-width="{w}"/>')
+        out.append(f'<circle class="joint" cx="{cx}" cy="{cy}" r="{frame.len(1.5 * r)}" fill="{fill}" '
+                   f'stroke-width="{w}"/>')
     out.append("</g>")
     return out
 
@@ -206,7 +223,7 @@ def _svg_scale_bar(frame: SvgFrame, x: float, y: float, span: float, stroke: flo
     """A bar of a round length from (x, y) (user units) with end ticks and its label."""
     length, tick = round_length(span), 0.015 * span
     label = f"{length:g}" + (f" {units}" if units else "")
-    out = [f'<g id="scale_bar" stroke="black" stroke-width="{_fmt(1.5 * stroke)}" fill="none">']
+    out = [f'<g id="scale_bar" stroke="black" stroke-width="{frame.len(1.5 * stroke)}" fill="none">']
     for seg in ([[x, y], [x + length, y]], [[x, y - tick], [x, y + tick]],
                 [[x + length, y - tick], [x + length, y + tick]]):
         out.append(f'<polyline points="{frame.points(seg)}"/>')
@@ -220,8 +237,7 @@ def _svg_scale_bar(frame: SvgFrame, x: float, y: float, span: float, stroke: flo
 def _svg_legend(frame: SvgFrame, x: float, y: float, span: float, stroke: float) -> list[str]:
     """Two legend entries side by side from (x, y), user units: target, coupler path."""
     sample, gap = 0.08 * span, 0.02 * span
-    entries = (("target", TARGET_STYLE.format(w=_fmt(2 * stroke), d=_fmt(4 * stroke), g=_fmt(3 * stroke))),
-               ("coupler path", PATH_STYLE.format(w=_fmt(1.5 * stroke))))
+    entries = (("target", _target_style(frame, stroke)), ("coupler path", _path_style(frame, stroke)))
     out = ['<g id="legend">']
     for k, (label, style) in enumerate(entries):
         x_k = x + k * 0.26 * span

@@ -1,7 +1,8 @@
 """Reading mechanisms from a user's file: JSON or CSV, by joints or as DSL strings.
 
 JSON: a list whose items are DSL strings or objects ``{"type": T, "joints": [[x, y], ...]}``
-(or ``{"dsl": "..."}``). CSV: a header row; either a ``dsl`` column, or a ``type`` column and
+(or ``{"dsl": "..."}``; an object with both reads its exact joints, not the quantized DSL;
+other keys are ignored). CSV: a header row; either a ``dsl`` column, or a ``type`` column and
 ``x0, y0, x1, y1, ...`` columns (blank cells past the type's joint count are ignored).
 Every user mistake raises `MechFileError` with one printable line naming the file (and line).
 """
@@ -31,11 +32,11 @@ def _mechanism(path, where, item) -> Mechanism:
     try:
         if isinstance(item, str):
             return parse_dsl(item)
-        if isinstance(item, dict) and "dsl" in item:
-            return parse_dsl(str(item["dsl"]))
-        if isinstance(item, dict) and "type" in item and "joints" in item:
+        if isinstance(item, dict) and "type" in item and "joints" in item:  # exact, before a dsl
             joints = np.asarray(item["joints"], dtype=np.float64)
             return Mechanism(str(item["type"]), joints)
+        if isinstance(item, dict) and "dsl" in item:
+            return parse_dsl(str(item["dsl"]))
     except MechanismError as exc:
         raise MechFileError(path, f"{where}: {exc}") from None
     except (TypeError, ValueError) as exc:

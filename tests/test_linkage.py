@@ -37,7 +37,7 @@ def test_geometry_matches_the_incidence_matrix(mech_type):
     assert len(geo.links) == B.shape[0] - 1  # one link per moving row: bar count - 1
     for link, row in zip(geo.links, B[1:]):
         assert len(link) in (2, 3)
-        assert set(link) <= set(int(j) for j in np.flatnonzero(row))
+        assert set(link) <= {int(j) for j in np.flatnonzero(row)}
     drawn = {j for link in geo.links for j in link}
     assert drawn == set(range(n_points))  # every point belongs to a link
     if entry["S"]:
