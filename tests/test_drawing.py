@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import engine
-from engine.drawing import (
+from engine.kinematics.drawing import (
     path_is_closed,
     round_length,
     write_drawing,
@@ -21,8 +21,8 @@ from engine.drawing import (
     write_mechanisms_json,
     write_svg,
 )
-from engine.linkage import linkage_geometry, linkage_points
-from engine.mech_io import load_mechanisms
+from engine.kinematics.linkage import linkage_geometry, linkage_points
+from engine.kinematics.mechanism_io import load_mechanisms
 
 SVG = "{http://www.w3.org/2000/svg}"
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.linkage import SLIDER_POINT, LinkageGeometry, linkage_geometry, linkage_points
+from engine.kinematics.linkage import SLIDER_POINT, LinkageGeometry, linkage_geometry, linkage_points
 
 
 def _bsi():
@@ -25,7 +25,7 @@ def test_rrrr_is_crank_rocker_and_coupler_triangle():
 
 @pytest.mark.parametrize("mech_type", engine.TYPES)
 def test_geometry_matches_the_incidence_matrix(mech_type):
-    """Read B and c straight from the JSON (not through engine.topologies)."""
+    """Read B and c straight from the JSON (not through engine.kinematics.topologies)."""
     entry = _bsi()[mech_type]
     B = np.array(entry["B"])
     geo = linkage_geometry(mech_type)

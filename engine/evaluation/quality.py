@@ -1,4 +1,4 @@
-"""The generator's quality on the fixed validation set (issue 3 section 5), DTW as the engine
+"""The generator's quality on the fixed validation set, DTW as the engine
 defines it.
 
 Figures, over the first `n_curves` validation curves:

@@ -12,7 +12,7 @@
 - ``run.json``: the run's settings, versions, timings, candidate counts, headlines, table.
 
 Headlines (`headlines`): the paper's comparisons, ours beside the paper's figure and the
-target (the issue's figure where it states one, else the paper's), with the shortfall where
+target (`TARGETS` where it states one, else the paper's), with the shortfall where
 ours falls short. All files are written atomically (`engine.atomic`).
 """
 
@@ -57,7 +57,7 @@ PAPER_TABLE1 = {  # (strategy, condition): (median DTW, IQR, median L_smooth, IQ
 CONDITION_LABELS = {"random": "Random", "random_mean": "Random (expected)", "curve": "Curve",
                     "balanced": "Balanced", "smooth": "Smooth"}
 
-# the issue's quality targets (combined pool): name -> bound
+# the product's quality targets (combined pool): name -> bound
 TARGETS = {("combined_curve_dtw", "combined"): 0.96,
            ("smooth_vs_random_l_smooth_reduction", "combined"): 0.91,
            ("balanced_over_curve_l_smooth", "combined"): 1 / 3,

@@ -1,11 +1,11 @@
 """Tune the generator's sampling settings (temperature, top-k) on the tuning split.
 
-The validation set is never used to choose settings (issue 6): this module scores sampling
+The validation set is never used to choose settings: this module scores sampling
 settings on the tuning split (`engine.model.make_valset.build("tune")`, drawn like the
 validation set from its own seed space) and writes what it measured. For each setting and
 each of the first `n` tuning curves it records, DTW plain as in the paper's study:
 
-- `best56`: the best DTW of 56 plain samples (no affine transform, no prefix), issue 3's figure;
+- `best56`: the best DTW of 56 plain samples (no affine transform, no prefix), the model-quality figure;
 - `curve`: the DTW of the curve preset's pick from the combined pool (112 candidates,
   `engine.synthesize`), the study's headline figure;
 - `balanced_dtw`, `balanced_l`, `curve_l`: the balanced and curve picks' DTW / L_smooth.

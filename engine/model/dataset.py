@@ -45,14 +45,12 @@ Seeds: chunk i of `stream(seed)` draws from SeedSequence(seed, spawn_key=(0, i))
 validation set (`engine.model.make_valset`) from spawn keys (1, i), a disjoint space for every
 seed. Results do not depend on the number of numba threads.
 
-Throughput (bench/bench_dataset.py): every type simulates on its fused kernel
-(`engine.kinematics.generated`, `fused=True` whatever the batch size); the six Newton-solved
-types, 12% of the samples, take about 35% of the CPU time (180-430 us per kept sample,
-against 42-96 us for a dyad type). One process makes 10-11k valid samples/s; its numba
-threads parallelize each simulator call but not the numpy work between the calls, so two
-threads reach 13-17k/s, while `stream(workers=2)` (whole chunks in two processes) reaches
-21-24k/s. Under numba's OpenMP layer, its threads busy-wait between the simulator calls
-and slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue.
+Every type simulates on its fused kernel (`engine.kinematics.generated`, `fused=True`
+whatever the batch size). Numba threads parallelize each simulator call but not the numpy
+work between the calls; `stream(workers=N)` makes whole chunks in N processes instead (the
+same chunks). Under numba's OpenMP layer its threads busy-wait between the simulator calls and
+slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue. Rates:
+`python bench/bench_dataset.py`.
 """
 
 from __future__ import annotations

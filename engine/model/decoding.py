@@ -37,16 +37,16 @@ __all__ = ["N_JOINTS", "generate_tokens", "per_row_prefixes"]
 
 
 def _choose(logits: torch.Tensor, temperature: float, top_k: int | None,
-            gen: torch.Generator | None) -> torch.Tensor:
+            rng: torch.Generator | None) -> torch.Tensor:
     """logits (B, V) over one token class -> (B,) int64 class-local indices."""
     if temperature == 0:
         return logits.argmax(dim=-1)
     logits = logits.float() / temperature
     if top_k is not None and top_k < logits.shape[-1]:
         vals, idx = logits.topk(top_k, dim=-1)
-        pick = torch.multinomial(torch.softmax(vals, dim=-1), 1, generator=gen)
+        pick = torch.multinomial(torch.softmax(vals, dim=-1), 1, generator=rng)
         return idx.gather(1, pick).squeeze(1)
-    return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=gen).squeeze(1)
+    return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=rng).squeeze(1)
 
 
 def generate_tokens(model, ctrl, closed, n=1, *, temperature: float = 1.0,
@@ -84,7 +84,7 @@ def generate_tokens(model, ctrl, closed, n=1, *, temperature: float = 1.0,
     if n_total == 0:
         return seq
     seq[:, 0] = BOS
-    gen = None if seed is None else torch.Generator().manual_seed(int(seed))
+    rng = None if seed is None else torch.Generator().manual_seed(int(seed))
 
     keep = counts > 0  # encode only curves that have rows
     row_curve = np.repeat(np.arange(int(keep.sum())), counts[keep])
@@ -99,7 +99,7 @@ def generate_tokens(model, ctrl, closed, n=1, *, temperature: float = 1.0,
         # position 1: type token
         logits, cache = model.decode_step(tok, cache)
         if bool(type_free.any()):
-            choice = _choose(logits[:, TYPE0:COORD0], temperature, top_k, gen) + TYPE0
+            choice = _choose(logits[:, TYPE0:COORD0], temperature, top_k, rng) + TYPE0
             tok = torch.where(type_free, choice, torch.as_tensor(type_pre + TYPE0))
         else:
             tok = torch.as_tensor(type_pre + TYPE0)
@@ -110,7 +110,7 @@ def generate_tokens(model, ctrl, closed, n=1, *, temperature: float = 1.0,
         crank_tok = [torch.as_tensor(crank_pre[:, j] + COORD0) for j in range(2)]
         for p in range(2, int(last.max()) + 1):
             logits, cache = model.decode_step(tok, cache)
-            tok = _choose(logits[:, COORD0:], temperature, top_k, gen) + COORD0
+            tok = _choose(logits[:, COORD0:], temperature, top_k, rng) + COORD0
             if p <= 3:
                 tok = torch.where(crank_free[p - 2], tok, crank_tok[p - 2])
             tok = torch.where(last_t >= p, tok, torch.as_tensor(EOS))  # ended rows: inert input

@@ -19,9 +19,8 @@ eval mode the two agree to float32 round-off.
 Threads: the package (engine/model/__init__.py) sets OMP_WAIT_POLICY=PASSIVE unless the
 environment already says otherwise, which only takes effect if torch is not imported yet. With
 torch's default (spinning) OpenMP threads, a 2-thread run on 2 cores that other jobs also use
-stalls at every op's barrier: measured here, 112-candidate decoding went from ~60 ms to 4 s
-and a training step from ~570 to ~100 samples/s; passive threads keep the contended rates
-close to one core's and cost little when the cores are free.
+stalls at every op's barrier; passive threads keep the contended rates close to one core's
+and cost little when the cores are free.
 """
 
 from __future__ import annotations

@@ -89,9 +89,8 @@ def _blas_controller():
 def _one_blas_thread():
     """A context in which BLAS runs on one thread (threadpoolctl, when installed).
 
-    The curve fits are 640 x 64 least-squares problems: on a 2-core machine that another job
-    keeps busy, OpenBLAS's threads wait for each other and one fit took 0.1-0.4 s instead of
-    3 ms (measured). One thread is what such small problems want anyway.
+    The curve fits are 640 x 64 least-squares problems: on a busy 2-core machine OpenBLAS's
+    threads wait for each other far longer than such a small problem takes on one thread.
     """
     ctl = _blas_controller()
     return contextlib.nullcontext() if ctl is None else ctl.limit(limits=1, user_api="blas")

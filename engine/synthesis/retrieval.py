@@ -17,9 +17,8 @@ temporary file and renamed. Stored: ctrl (N, 64, 2) float16, closed bool, type_i
 tokens (N, 19) uint16, joints (N, 8, 2) float32 (the exact canonical joints, NaN past the
 joint count), and a JSON record (version, seed, key, n, chunk, CRC-32 of every array). A
 file that fails to load or validate (wrong version, seed, size, shapes, dtypes, checksum) is
-rebuilt and replaced. Build (measured on a 2-core machine busy with a training job, i.e.
-about one core): 4,600 entries/s (0.85 s per 4,096-entry chunk), 44 s for 200,000 (70 s
-when the job took more); the file is 72 MB and loads in 0.1-0.2 s.
+rebuilt and replaced. The default database (200,000 entries) is a 72 MB file; its build and
+load times: `python bench/bench_pipeline.py` and the README.
 
 Query features: the 64 canonical control points flattened (128 values), Euclidean distance,
 only among entries with the query's closed flag. The distances are computed brute force

@@ -2,7 +2,7 @@
 
 Every writer takes a `Mechanism` (joints (n, 2), user units), its coupler path (T, 2) and the
 target curve (m, 2), all in the input curve's units, and draws the linkage at its initial pose
-from `engine.linkage` (the one place that knows how a type is drawn). Every file is written
+from `engine.kinematics.linkage` (the one place that knows how a type is drawn). Every file is written
 atomically (`engine.atomic.atomic_open`): a failed write leaves neither a file nor a
 temporary file behind. `write_drawing` picks the format from the file's extension.
 """
@@ -19,8 +19,8 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from engine.atomic import atomic_open
-from engine.linkage import LinkageGeometry, linkage_geometry, linkage_points
-from engine.mechanism import Mechanism
+from engine.kinematics.linkage import LinkageGeometry, linkage_geometry, linkage_points
+from engine.kinematics.mechanism import Mechanism
 
 DXF_UNITS = {None: 0, "in": 1, "mm": 4, "cm": 5, "m": 6}
 """`write_dxf`'s unit names -> DXF $INSUNITS codes (0: unitless)."""

@@ -17,11 +17,11 @@ midpoint of joints 2 and 3:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
-from engine.topologies import get_topology
+from engine.kinematics.topologies import get_topology
 
 SLIDER_POINT = 5  # the helper point of RRRP and RRPR (module docstring)
 
@@ -54,7 +54,7 @@ class LinkageGeometry:
         return tuple(link for link in self.links if len(link) == 3)
 
 
-@lru_cache(maxsize=None)
+@cache
 def linkage_geometry(mech_type: str) -> LinkageGeometry:
     """The drawing of type `mech_type`; raises KeyError naming the known types otherwise."""
     topo = get_topology(mech_type)
