@@ -1,0 +1,304 @@
+"""Least-squares refinement of a candidate mechanism on DTW correspondences: `refine`, `refine_top`.
+
+The variables are all joint coordinates (the type is fixed, every joint free). A round:
+
+1. The warping path between the target and the current coupler path (`engine.dtw_path`; in
+   invariant mode on the path reordered by the invariant DTW's shift and direction,
+   `engine.dtw.dtw_align`) fixes which pose k of the mechanism each target point i is matched
+   with.
+2. Residuals: the path's pairs (target_i - coupler_k) / rms_target, whose squares sum to DTW^2
+   for that path; when w_s > 0 also the smoothness residuals (s_t - s_bar) / (s_bar sqrt(T-1))
+   (squares sum to CV_s^2) and the jerk components j_t / (s_bar sqrt(T-3)) (squares sum to
+   J_hat^2). Each block is weighted by sqrt(w / (2 v span)) (v its value at the round's start,
+   w, span its weight and range in the score), so that the gradient of the sum of squares
+   equals the gradient of the score there.
+3. `scipy.optimize.least_squares` (trust region reflective) minimizes them; its Jacobian is a
+   forward difference through the simulator: the 2n perturbed mechanisms are simulated in ONE
+   `engine.simulate_batch` call per Jacobian.
+4. The round's result is kept only if it lowers the score
+   w_c (dtw - dtw_lo) / dtw_span + w_s (l_smooth - loss_lo) / loss_span
+   and the mechanism still turns as before: as many poses, reached from the same side of the
+   initial pose (no lock where it turned fully), and a continuous path (the largest step at
+   most `max_step_ratio` times the start's: no jump to the other assembly branch). Otherwise
+   refinement stops. So the result is never worse than the start.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from engine.dtw import dtw as dtw_value
+from engine.dtw import dtw_align
+from engine.dtw_path import dtw_path, normalized_pair
+from engine.mechanism import MechanismError, validate
+from engine.metrics import smoothness
+from engine.simulation import simulate_batch
+
+__all__ = ["Refinement", "refine", "refine_top"]
+
+MIN_POSES = 8  # poses a mechanism needs to be scored (the pipeline's rule)
+MAX_ROUNDS = 4
+MAX_NFEV = 12  # least_squares evaluations per round (each with a Jacobian)
+MAX_STEP_RATIO = 3.0
+FD_STEP = 1e-6  # forward-difference step, relative to the mechanism's size
+PENALTY = 10.0  # residual factor of a trial mechanism that does not turn as the start does
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """A refined mechanism and its objectives.
+
+    joints: (n, 2) float64 user units; trajectory: (T, 2) its coupler path; closed: the crank
+    turns fully. dtw (target-RMS units, the mode asked for), cv_s, j_hat, l_smooth (at alpha),
+    score (module doc; with w_s = 0 and the default ranges it is the DTW). rounds: rounds kept;
+    evaluations: mechanisms simulated; seconds: wall time; improved: score below the start's.
+    start_dtw, start_score: the start's values.
+    """
+
+    mech_type: str
+    joints: np.ndarray = field(repr=False)
+    trajectory: np.ndarray = field(repr=False)
+    closed: bool
+    dtw: float
+    cv_s: float
+    j_hat: float
+    l_smooth: float
+    score: float
+    rounds: int
+    evaluations: int
+    seconds: float
+    improved: bool
+    start_dtw: float
+    start_score: float
+
+
+@dataclass(frozen=True)
+class _Settings:
+    mech_type: str
+    target: np.ndarray
+    invariant: bool
+    steps: int
+    alpha: float
+    w_c: float
+    w_s: float
+    dtw_lo: float
+    dtw_span: float
+    loss_lo: float
+    loss_span: float
+
+
+@dataclass(frozen=True, eq=False)
+class _State:
+    joints: np.ndarray
+    trajectory: np.ndarray
+    closed: bool
+    n_backward: int
+    dtw: float
+    cv_s: float
+    j_hat: float
+    l_smooth: float
+    score: float
+    max_step: float
+
+
+def _span(rng, name) -> tuple[float, float]:
+    lo, span = (float(v) for v in rng)
+    if not (np.isfinite(lo) and np.isfinite(span) and span >= 0.0):
+        raise ValueError(f"{name} must be (lo, span) with finite lo and span >= 0, got {rng!r}")
+    return lo, (span if span > 0.0 else 1.0)
+
+
+def _evaluate(cfg: _Settings, joints: np.ndarray) -> _State | None:
+    """The state of a mechanism, or None when it is invalid or reaches < MIN_POSES poses."""
+    try:
+        validate(cfg.mech_type, joints)
+    except MechanismError:
+        return None
+    b = simulate_batch(cfg.mech_type, joints[None], cfg.steps, check=False)
+    nv = int(b.n_valid[0])
+    traj = b.coupler[0, :nv]
+    if nv < MIN_POSES or not np.isfinite(traj).all():
+        return None
+    try:
+        sm = smoothness(traj, cfg.alpha)
+    except ValueError:
+        return None
+    d = dtw_value(cfg.target, traj, invariant=cfg.invariant, closed=bool(b.closed[0]))
+    score = (cfg.w_c * (d - cfg.dtw_lo) / cfg.dtw_span
+             + cfg.w_s * (sm.loss - cfg.loss_lo) / cfg.loss_span)
+    step = np.hypot(*np.diff(traj, axis=0).T).max()
+    return _State(joints.copy(), traj.copy(), bool(b.closed[0]), int(b.n_backward[0]), d,
+                  sm.cv_s, sm.j_hat, sm.loss, float(score), float(step))
+
+
+def _correspondences(cfg: _Settings, state: _State) -> tuple[np.ndarray, np.ndarray]:
+    """(target indices (L,), pose indices (L,)) of the current DTW path (module doc, step 1)."""
+    order = np.arange(state.trajectory.shape[0])
+    if cfg.invariant:
+        _, shift, rev = dtw_align(cfg.target, state.trajectory, closed=state.closed)
+        order = np.roll(order[::-1] if rev else order, -shift)
+    _, path = dtw_path(cfg.target, state.trajectory[order])
+    return path[:, 0], order[path[:, 1]]
+
+
+def _block_weights(cfg: _Settings, state: _State) -> tuple[float, float, float]:
+    """sqrt factors of the path, CV_s and J_hat residual blocks (module doc, step 2)."""
+    tiny = 1e-12
+    f_path = np.sqrt(cfg.w_c / (2.0 * max(state.dtw, tiny) * cfg.dtw_span))
+    f_cv = np.sqrt(cfg.w_s * cfg.alpha / (2.0 * max(state.cv_s, tiny) * cfg.loss_span))
+    f_jerk = np.sqrt(cfg.w_s * (1.0 - cfg.alpha) / (2.0 * max(state.j_hat, tiny) * cfg.loss_span))
+    return float(f_path), float(f_cv), float(f_jerk)
+
+
+def _residuals(trajs: np.ndarray, target_n: np.ndarray, ti, pk, mean, rms, factors) -> np.ndarray:
+    """(B, R) residuals of B coupler paths (B, T, 2) for fixed correspondences."""
+    f_path, f_cv, f_jerk = factors
+    norm = (trajs - mean) / rms
+    blocks = [(f_path * (target_n[ti][None] - norm[:, pk])).reshape(len(trajs), -1)]
+    if f_cv > 0.0 or f_jerk > 0.0:
+        speed = np.hypot(*np.moveaxis(np.diff(trajs, axis=1), -1, 0))
+        s_bar = speed.mean(axis=1, keepdims=True)
+        t_1 = speed.shape[1]
+        blocks.append(f_cv * (speed - s_bar) / (s_bar * np.sqrt(t_1)))
+        jerk = np.diff(trajs, n=3, axis=1).reshape(len(trajs), -1)
+        blocks.append(f_jerk * jerk / (s_bar * np.sqrt(t_1 - 2)))
+    return np.concatenate(blocks, axis=1)
+
+
+def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.ndarray:
+    """The joints (n, 2) least_squares reaches from `state` in one round (module doc)."""
+    shape = state.joints.shape
+    size = float(np.max(np.hypot(*(state.joints - state.joints[0]).T)))
+    ti, pk = _correspondences(cfg, state)
+    target_n, _, mean, rms = normalized_pair(cfg.target, state.trajectory)
+    factors = _block_weights(cfg, state)
+    nv = state.trajectory.shape[0]
+    r_start = _residuals(state.trajectory[None], target_n, ti, pk, mean, rms, factors)[0]
+    bad = PENALTY * (np.abs(r_start) + 1.0)
+
+    def simulate_rows(x_rows: np.ndarray) -> np.ndarray:
+        b = simulate_batch(cfg.mech_type, x_rows.reshape(-1, *shape), cfg.steps)
+        counter[0] += len(x_rows)
+        trajs = b.coupler[:, :nv]
+        ok = ((b.n_valid == nv) & (b.n_backward == state.n_backward)
+              & np.isfinite(trajs).all(axis=(1, 2)))
+        res = np.empty((len(x_rows), r_start.size))
+        if ok.any():
+            res[ok] = _residuals(trajs[ok], target_n, ti, pk, mean, rms, factors)
+        res[~ok] = bad
+        return res
+
+    def fun(x):
+        return simulate_rows(x[None])[0]
+
+    def jac(x):
+        h = FD_STEP * size
+        rows = np.vstack([x, x + h * np.eye(x.size)])
+        res = simulate_rows(rows)
+        return ((res[1:] - res[0]) / h).T
+
+    with _one_blas_thread():
+        sol = least_squares(fun, state.joints.ravel(), jac=jac, method="trf", x_scale=size,
+                            max_nfev=max_nfev)
+    return sol.x.reshape(shape)
+
+
+def _one_blas_thread():
+    """A context running BLAS on one thread (threadpoolctl, when installed): least_squares'
+    SVD of a (~1000, 2n) Jacobian is a small problem, and on a busy machine OpenBLAS's threads
+    waiting for each other made each one take a hundred times as long."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+def _turns_as_before(new: _State, start: _State, max_step_ratio: float) -> bool:
+    return (new.trajectory.shape[0] == start.trajectory.shape[0] and new.closed == start.closed
+            and new.n_backward == start.n_backward
+            and new.max_step <= max_step_ratio * start.max_step)
+
+
+def refine(mech_type: str, joints, target, *, invariant: bool, steps: int = 360,
+           alpha: float = 0.5, w_c: float = 1.0, w_s: float = 0.0,
+           dtw_range: tuple[float, float] = (0.0, 1.0), loss_range: tuple[float, float] = (0.0, 1.0),
+           max_rounds: int = MAX_ROUNDS, max_nfev: int = MAX_NFEV,
+           max_step_ratio: float = MAX_STEP_RATIO) -> Refinement:
+    """Refine one mechanism (joints (n, 2), user units) towards the (n, 2) target (module doc).
+
+    invariant: the pool's DTW mode. steps: poses per crank revolution. alpha, w_c, w_s: the
+    score's weights; dtw_range, loss_range: (lo, span) of the pool's min-max normalization
+    (a span of 0 counts as 1). max_rounds: path recomputations at most; max_nfev:
+    least_squares evaluations per round. Raises MechanismError when the start mechanism is
+    invalid or reaches fewer than 8 poses.
+    """
+    t0 = time.perf_counter()
+    d_lo, d_span = _span(dtw_range, "dtw_range")
+    l_lo, l_span = _span(loss_range, "loss_range")
+    cfg = _Settings(mech_type, np.asarray(target, dtype=np.float64), bool(invariant), int(steps),
+                    float(alpha), float(w_c), float(w_s), d_lo, d_span, l_lo, l_span)
+    j0 = np.array(joints, dtype=np.float64)
+    validate(mech_type, j0)
+    start = _evaluate(cfg, j0)
+    if start is None:
+        raise MechanismError(f"{mech_type}: the start mechanism reaches fewer than {MIN_POSES} poses")
+    counter = [1]
+    state, rounds = start, 0
+    for _ in range(int(max_rounds)):
+        new = _evaluate(cfg, _round(cfg, state, int(max_nfev), counter))
+        counter[0] += 1
+        if new is None or not new.score < state.score or not _turns_as_before(new, start, max_step_ratio):
+            break
+        gain = (state.score - new.score) / max(abs(state.score), 1e-12)
+        state, rounds = new, rounds + 1
+        if gain < 1e-4:
+            break
+    return Refinement(mech_type, _frozen(state.joints), _frozen(state.trajectory), state.closed,
+                      state.dtw, state.cv_s, state.j_hat, state.l_smooth, state.score, rounds,
+                      counter[0], time.perf_counter() - t0, state.score < start.score,
+                      start.dtw, start.score)
+
+
+def refine_top(mech_types: Sequence[str], joints: Sequence[np.ndarray], dtw, l_smooth, target, *,
+               invariant: bool, k: int = 3, steps: int = 360, alpha: float = 0.5,
+               w_c: float = 1.0, w_s: float = 0.0, **options) -> tuple[Refinement, ...]:
+    """Refine the k best candidates of a pool by score, distinct mechanisms only.
+
+    mech_types, joints ((n_i, 2) user units), dtw, l_smooth (N,): the pool's candidates and
+    raw objectives (l_smooth at `alpha`); the score ranges are the pool's min-max ranges.
+    options: passed to `refine`. Returns the Refinements in the candidates' score order.
+    """
+    d = np.asarray(dtw, dtype=np.float64)
+    loss = np.asarray(l_smooth, dtype=np.float64)
+    if not (len(mech_types) == len(joints) == d.size == loss.size):
+        raise ValueError("mech_types, joints, dtw and l_smooth must have one entry per candidate")
+    if d.size == 0:
+        return ()
+    d_rng = (float(d.min()), float(d.max() - d.min()))
+    l_rng = (float(loss.min()), float(loss.max() - loss.min()))
+    score = (w_c * (d - d_rng[0]) / (d_rng[1] or 1.0) + w_s * (loss - l_rng[0]) / (l_rng[1] or 1.0))
+    picked, seen = [], set()
+    for i in np.lexsort((d, score)):
+        key = (mech_types[i], np.asarray(joints[i], dtype=np.float64).round(12).tobytes())
+        if key in seen:
+            continue
+        seen.add(key)
+        picked.append(int(i))
+        if len(picked) == k:
+            break
+    return tuple(refine(mech_types[i], joints[i], target, invariant=invariant, steps=steps,
+                        alpha=alpha, w_c=w_c, w_s=w_s, dtw_range=d_rng, loss_range=l_rng, **options)
+                 for i in picked)
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
