@@ -24,12 +24,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+from engine.pipeline import _refine as pipeline_refine  # noqa: E402  (the peer)
 
 import engine  # noqa: E402
-from engine.alignment import align_batch  # noqa: E402
-from engine.pipeline import _refine as pipeline_refine  # noqa: E402  (the peer)
-from engine.refinement import refine_top  # noqa: E402
-from engine.study import load_valset, target_of  # noqa: E402
+from engine.evaluation.samples import load_valset, target_of  # noqa: E402
+from engine.synthesis.alignment import align_batch  # noqa: E402
+from engine.synthesis.refinement import refine_top  # noqa: E402
 
 REPEATS = 5
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from tslearn.metrics import dtw_path as tslearn_dtw_path
 
 import engine
-from engine.alignment import align, align_batch, fit_similarity
-from engine.dtw_path import band_kernel, dtw_path, path_kernel
-from engine.topologies import get_topology
+from engine.kinematics.topologies import get_topology
+from engine.metrics.dtw_path import band_kernel, dtw_path, path_kernel
+from engine.synthesis.alignment import align, align_batch, fit_similarity
 
 CRANK_ROCKER = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
 SLIDER = np.array([[0, 0], [0.4, 0.1], [-1.0, -0.6], [2.0, -0.6], [0.9, 0.6]], float)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import engine
-import engine.refinement as refinement
-from engine.refinement import refine, refine_top
+import engine.synthesis.refinement as refinement
+from engine.synthesis.refinement import refine, refine_top
 
 CRANK_ROCKER = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
 

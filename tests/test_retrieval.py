@@ -258,3 +258,30 @@ def test_cli_shows_a_progress_bar_when_building(tmp_path):
     assert "building the retrieval database" in res.stderr
     assert len(json.loads(res.stdout)["candidates"]) == 56  # stdout holds the JSON only
     assert rt.cache_path(300, tmp_path).is_file()
+
+
+def test_cli_select_writes_drawings_that_read_back(small_default, tmp_path, capsys):
+    import ezdxf
+
+    svg, dxf, pool_json = tmp_path / "pick.svg", tmp_path / "pick.dxf", tmp_path / "pool.json"
+    assert main(["select", str(CLOSED_CURVE), "--generator", "retrieval", "--svg", str(svg),
+                 "--dxf", str(dxf), "--json", str(pool_json), "--units", "mm"]) == 0
+    data = json.loads(pool_json.read_text())
+    pick = data["candidates"][data["selected_index"]]
+    doc = ezdxf.readfile(dxf)
+    msp = doc.modelspace()
+    links = msp.query('*[layer=="LINKS"]')
+    path = msp.query('LWPOLYLINE[layer=="COUPLER_PATH"]')
+    assert len(links) >= 3 and len(path) == 1
+    np.testing.assert_allclose(np.array([p[:2] for p in path[0].get_points()]), pick["trajectory"], atol=1e-9)
+    assert doc.header["$INSUNITS"] == 4  # millimetres
+    assert svg.read_text().lstrip().startswith(("<?xml", "<svg"))
+    # the pool's JSON is a mechanism file `smoothsynth simulate` reads back, exactly
+    out = tmp_path / "paths.csv"
+    assert main(["simulate", str(pool_json), "--out", str(out)]) == 0
+    rows = [r for r in out.read_text().splitlines()[1:] if r.split(",")[0] == str(data["selected_index"])]
+    xy = np.array([[float(v) for v in r.split(",")[5:7]] for r in rows])
+    np.testing.assert_allclose(xy, pick["trajectory"], atol=1e-9)
+    capsys.readouterr()
+    assert main(["select", str(CLOSED_CURVE), "--generator", "retrieval", "--svg", "-"]) == 2
+    assert "standard output" in capsys.readouterr().err

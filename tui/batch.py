@@ -256,7 +256,9 @@ def _check_select(args):
         return str(exc)
     if args.csv == "-" and args.json == "-":
         return "only one of --csv and --json can write to standard output"
-    for opt, out in (("--csv", args.csv), ("--json", args.json)):
+    if "-" in (args.svg, args.dxf):
+        return "--svg and --dxf write files, not standard output"
+    for opt, out in (("--csv", args.csv), ("--json", args.json), ("--svg", args.svg), ("--dxf", args.dxf)):
         if out and out != "-" and not Path(out).resolve().parent.is_dir():
             return f"{opt} {out}: no such directory"
     try:
@@ -293,6 +295,21 @@ def _write_outputs(args, pool) -> str | None:
         try:
             with atomic_open(out, newline="") as fh:
                 write(fh)
+        except OSError as exc:
+            return f"{out}: cannot write ({exc.strerror or exc})"
+    return _write_drawings(args, pool)
+
+
+def _write_drawings(args, pool) -> str | None:
+    """The selected mechanism as SVG / DXF (atomically); the message of a failure."""
+    from engine.kinematics.drawing import write_dxf, write_svg
+
+    c = pool.selected
+    for out, write in ((args.svg, write_svg), (args.dxf, write_dxf)):
+        if not out:
+            continue
+        try:
+            write(out, c.mechanism, c.trajectory, pool.target, units=args.units, closed=c.closed)
         except OSError as exc:
             return f"{out}: cannot write ({exc.strerror or exc})"
     return None

@@ -49,6 +49,10 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="default: invariant for a closed target, plain for an open one")
     sel.add_argument("--csv", metavar="OUT", help="write the candidates as CSV ('-': standard output)")
     sel.add_argument("--json", metavar="OUT", help="write the pool as JSON ('-': standard output)")
+    sel.add_argument("--svg", metavar="OUT", help="draw the selected linkage, its path and the target (SVG)")
+    sel.add_argument("--dxf", metavar="OUT", help="the selected linkage and its path as DXF layers (CAD)")
+    sel.add_argument("--units", choices=("mm", "cm", "m", "in"), default=None,
+                     help="the curve's units, recorded in the DXF and on the SVG's scale bar")
     sel.add_argument("--selected-only", action="store_true", help="CSV/JSON hold only the selection")
     sel.add_argument("--model", metavar="PATH", help="model weights (default engine/data/generator.pt)")
     tr = sub.add_parser("train", help="train (or resume training) the generative model")

@@ -51,6 +51,8 @@ def _from_json(path, text: str) -> list[Mechanism]:
         raise MechFileError(path, f"malformed JSON: {exc.msg}", exc.lineno) from None
     if isinstance(data, dict) and "mechanisms" in data:
         data = data["mechanisms"]
+    elif isinstance(data, dict) and "candidates" in data:  # a pool: `smoothsynth select --json`
+        data = data["candidates"]
     if not isinstance(data, list):
         raise MechFileError(path, "expected a JSON list of mechanisms")
     return [_mechanism(path, f"item {k}", item) for k, item in enumerate(data)]

@@ -1,6 +1,6 @@
 """The optimal warping path of plain DTW: `dtw_path(target, candidate) -> (value, path)`.
 
-Same definition and normalization as `engine.dtw` (plain mode): both curves are normalized by
+Same definition and normalization as `engine.metrics.dtw` (plain mode): both curves are normalized by
 the TARGET's mean and RMS radius sqrt(var_x + var_y); the value is the square root of the
 summed squared Euclidean point distances along the optimal warping path, both ends pinned,
 steps (1, 0), (0, 1), (1, 1). The path is recovered by backtracking the full accumulated-cost
@@ -8,7 +8,7 @@ matrix from (n - 1, m - 1) to (0, 0), preferring the diagonal, then (i - 1, j), 
 on ties (tslearn's order), so it is tslearn's `dtw_path` path.
 
 The numba kernel `path_kernel` works on preallocated buffers so that batch callers
-(`engine.alignment`) reuse one cost matrix per thread.
+(`engine.synthesis.alignment`) reuse one cost matrix per thread.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def normalized_pair(target, candidate) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """(tn (n, 2), cn (m, 2), mean (2,), rms): both curves as (X - mean) / rms of the target.
 
     target: (n, 2), candidate: (m, 2) finite float, user units. Raises ValueError for a wrong
-    shape, non-finite values or a target with zero spread (as `engine.dtw` does).
+    shape, non-finite values or a target with zero spread (as `engine.metrics.dtw` does).
     """
     t = np.ascontiguousarray(target, dtype=np.float64)
     c = np.ascontiguousarray(candidate, dtype=np.float64)

@@ -4,7 +4,7 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
 
 1. The warping path between the target and the current coupler path (`engine.dtw_path`; in
    invariant mode on the path reordered by the invariant DTW's shift and direction,
-   `engine.dtw.dtw_align`) fixes which pose k of the mechanism each target point i is matched
+   `engine.metrics.dtw.dtw_align`) fixes which pose k of the mechanism each target point i is matched
    with.
 2. Residuals: the path's pairs (target_i - coupler_k) / rms_target, whose squares sum to DTW^2
    for that path; when w_s > 0 also the smoothness residuals (s_t - s_bar) / (s_bar sqrt(T-1))
@@ -33,12 +33,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from engine.dtw import dtw as dtw_value
-from engine.dtw import dtw_align
-from engine.dtw_path import dtw_path, normalized_pair
-from engine.mechanism import MechanismError, validate
-from engine.metrics import smoothness
-from engine.simulation import simulate_batch
+from engine.kinematics.mechanism import MechanismError, validate
+from engine.kinematics.simulation import simulate_batch
+from engine.metrics.dtw import dtw as dtw_value
+from engine.metrics.dtw import dtw_align
+from engine.metrics.dtw_path import dtw_path, normalized_pair
+from engine.metrics.smoothness import smoothness
 
 __all__ = ["Refinement", "refine", "refine_top"]
 

@@ -6,7 +6,7 @@ the same similarity of the old path, pose for pose. So a candidate's placement, 
 and size can be fitted to the target without simulating again:
 
 1. Order: plain mode uses the trajectory as it is; invariant mode first takes the start shift
-   and direction of the invariant DTW (`engine.dtw.dtw_align`) and works on the candidate
+   and direction of the invariant DTW (`engine.metrics.dtw.dtw_align`) and works on the candidate
    reordered that way.
 2. Iterate (in the target's normalized frame, as DTW measures): the warping path between
    target and candidate (`engine.dtw_path.path_kernel`), then the closed-form least-squares
@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
-from engine.dtw import dtw_align, dtw_batch
-from engine.dtw_path import band_kernel, normalized_pair, path_kernel
-from engine.simulation import simulate_batch
-from engine.topologies import get_topology
+from engine.kinematics.simulation import simulate_batch
+from engine.kinematics.topologies import get_topology
+from engine.metrics.dtw import dtw_align, dtw_batch
+from engine.metrics.dtw_path import band_kernel, normalized_pair, path_kernel
 
 __all__ = ["Alignment", "align", "align_batch", "fit_similarity", "similarity_kernel"]
 
