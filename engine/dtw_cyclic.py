@@ -218,41 +218,56 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
 
 
 @njit(cache=True, nogil=True)
-def _band_lower_bound(tx, ty, cx2, cy2, L, R, c_lo, c_hi, colmin):
-    """Lower bound on the squared DTW of any path inside the band [L[i], R[i]] that visits
-    every column c_lo..c_hi (and every row): the sum of those columns' minimum cell costs
-    over the band (the same over rows when n > m, whichever is larger). Summed in path
-    order, so it also bounds the floating-point path sums. colmin: (2m,) scratch.
+def _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
+    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
+
+    The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
+    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
+    each shift's paths, with the same additions in the same order (rounding is monotone), so
+    it is at most every shift's computed value. Stops with +inf as soon as a whole row
+    exceeds `bound` (costs never decrease along a path).
+    cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1),) scratch.
     """
     n = tx.shape[0]
-    m = cx2.shape[0] // 2
+    W = cx2.shape[0]
+    m = W // 2
+    st = W + 1  # one row; column j of row r is slot r * st + j + 1
     inf = np.inf
-    for j in range(L[0], R[n - 1] + 1):
-        colmin[j] = inf
-    rows_lb = 0.0
-    for i in range(n):
+    rows[L[0]] = inf
+    low = inf
+    for j in range(L[0], R[0] + 1):
+        ex = tx[0] - cx2[j]
+        ey = ty[0] - cy2[j]
+        left = 0.0 if j < b else rows[j]
+        v = left + (ex * ex + ey * ey)
+        rows[j + 1] = v
+        low = v if v < low else low
+    if low > bound:
+        return inf
+    for i in range(1, n):
+        pb = ((i - 1) & 1) * st
+        cb = (i & 1) * st
+        for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
+            rows[pb + j + 1] = inf
+        rows[pb + L[i - 1]] = inf
+        rows[cb + L[i]] = inf
         x0 = tx[i]
         y0 = ty[i]
-        base = uint64(L[i])
-        for t in range(R[i] - L[i] + 1):
-            j = base + uint64(t)
+        low = inf
+        for j in range(L[i], R[i] + 1):
             ex = x0 - cx2[j]
             ey = y0 - cy2[j]
-            d = ex * ex + ey * ey
-            v = colmin[j]
-            colmin[j] = d if d < v else v
-        if n > m:  # rows are the longer side: their bound is the tighter one
-            rmin = inf
-            for j in range(L[i], R[i] + 1):
-                ex = x0 - cx2[j]
-                ey = y0 - cy2[j]
-                d = ex * ex + ey * ey
-                rmin = d if d < rmin else rmin
-            rows_lb += rmin
-    cols_lb = 0.0
-    for j in range(c_lo, c_hi + 1):
-        cols_lb += colmin[j]
-    return cols_lb if cols_lb > rows_lb else rows_lb
+            v = _min3(rows[pb + j + 1], rows[pb + j], rows[cb + j]) + (ex * ex + ey * ey)
+            rows[cb + j + 1] = v
+            low = v if v < low else low
+        if low > bound:
+            return inf
+    o = ((n - 1) & 1) * st
+    lb = inf
+    for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
+        v = rows[o + j + 1]
+        lb = v if v < lb else lb
+    return lb
 
 
 @njit(cache=True, nogil=True)
@@ -282,7 +297,6 @@ def _cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     n_piv = (m + G - 1) // G  # pivots 0..n_piv, pivot(u) = min(u * G, m)
     buf = np.empty((n + m) * (n + 2))
     rows = np.empty(2 * (W + 1) * _LANES)
-    colmin = np.empty(W)
     lo = np.empty((n_piv + 1, n), dtype=np.int64)
     hi = np.empty((n_piv + 1, n), dtype=np.int64)
     L = np.zeros(n, dtype=np.int64)
@@ -312,7 +326,7 @@ def _cyclic_values(tx, ty, cx, cy, vals, bound, prune):
             L[i] = la if la > a + 1 else a + 1
             R[i] = rb if rb < b + m - 2 else b + m - 2
         if prune and ub - ua <= _PRUNE_SPAN:
-            lb = _band_lower_bound(tx, ty, cx2, cy2, L, R, b - 1, a + m, colmin)
+            lb = _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, best)
             if lb > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
