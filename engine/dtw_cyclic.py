@@ -254,11 +254,16 @@ def _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
         x0 = tx[i]
         y0 = ty[i]
         low = inf
-        for j in range(L[i], R[i] + 1):
-            ex = x0 - cx2[j]
-            ey = y0 - cy2[j]
-            v = _min3(rows[pb + j + 1], rows[pb + j], rows[cb + j]) + (ex * ex + ey * ey)
-            rows[cb + j + 1] = v
+        v = inf  # the left neighbour, kept in a register along the row
+        base = uint64(L[i])
+        up = uint64(pb) + base  # slot of column j - 1 in the previous row
+        cur = uint64(cb) + base + uint64(1)
+        for t in range(R[i] - L[i] + 1):
+            ut = uint64(t)
+            ex = x0 - cx2[base + ut]
+            ey = y0 - cy2[base + ut]
+            v = _min3(rows[up + ut + uint64(1)], rows[up + ut], v) + (ex * ex + ey * ey)
+            rows[cur + ut] = v
             low = v if v < low else low
         if low > bound:
             return inf
