@@ -200,8 +200,47 @@ def _dtw_sq(tx, ty, cx, cy):
 
 
 @njit(cache=True, nogil=True)
+def _nearest_start(tx, ty, cx, cy):
+    """Index of the (m,) candidate point nearest the target's first point: the first guess."""
+    best = np.inf
+    g = 0
+    for j in range(cx.shape[0]):
+        ex = tx[0] - cx[j]
+        ey = ty[0] - cy[j]
+        d = ex * ex + ey * ey
+        if d < best:
+            best = d
+            g = j
+    return g
+
+
+@njit(cache=True, nogil=True)
+def _rolled_values(tx, ty, cx, cy, vals, bound):
+    """`_cyclic_values` with pruning, solved from the shift nearest the target's start.
+
+    The candidate is rolled so that its first full DP is the likely best shift (a tight
+    bound early); vals[k] is still indexed by the shift of the unrolled candidate.
+    """
+    m = cx.shape[0]
+    g = _nearest_start(tx, ty, cx, cy)
+    sx = np.empty(m)
+    sy = np.empty(m)
+    for j in range(m):
+        sx[j] = cx[(j + g) % m]
+        sy[j] = cy[(j + g) % m]
+    rolled = np.empty(m)
+    _cyclic_values(tx, ty, sx, sy, rolled, bound, m > 0)  # True as a runtime value
+    for k in range(m):
+        vals[(k + g) % m] = rolled[k]
+
+
+@njit(cache=True, nogil=True)
 def _invariant_sq(tx, ty, cx, cy, closed, out):
-    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed."""
+    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
+
+    Ties go to the forward direction, then the smallest shift (a pruned shift is strictly
+    worse than the minimum, so it never hides a tie).
+    """
     m = cx.shape[0]
     rcx = cx[::-1].copy()
     rcy = cy[::-1].copy()
@@ -214,14 +253,13 @@ def _invariant_sq(tx, ty, cx, cy, closed, out):
         return
     vals = np.empty(m)
     best = np.inf
-    prune = m > 0  # True, as a runtime value: one compiled specialization of the callee
-    _cyclic_values(tx, ty, cx, cy, vals, np.inf, prune)
+    _rolled_values(tx, ty, cx, cy, vals, np.inf)
     for k in range(m):
         if vals[k] < best:
             best = vals[k]
             out[1] = k
             out[2] = 0.0
-    _cyclic_values(tx, ty, rcx, rcy, vals, best, prune)
+    _rolled_values(tx, ty, rcx, rcy, vals, best)
     for k in range(m):
         if vals[k] < best:
             best = vals[k]
