@@ -285,3 +285,40 @@ def test_invariant_under_shift_and_reversal(seed, n, m, shift, rev, noise):
     assert dtw(t, moved, invariant=True, closed=True) == pytest.approx(base, abs=1e-12)
     # a closed curve against its own shifted / reversed copy
     assert dtw(c, moved, invariant=True, closed=True) == 0.0
+
+
+# ---------------------------------------------------------------- invariant DTW: coupler curves
+
+
+def _coupler_curves(seed, count, steps):
+    """(k, steps, 2) closed coupler curves of perturbed crank-rocker four-bars (k <= count)."""
+    from engine import simulate_batch
+
+    rng = np.random.default_rng(seed)
+    base = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
+    joints = base + 0.08 * rng.normal(size=(count, 5, 2))
+    res = simulate_batch("RRRR", joints, steps=steps)
+    keep = res.closed & (res.n_valid == steps)
+    return res.coupler[keep]
+
+
+def test_invariant_equals_bruteforce_on_coupler_curves():
+    # pool-like candidates (near matches and poor ones), the paper's size and m != 360
+    curves = _coupler_curves(31, 12, 360)
+    target = curves[0][::2][:200] + 0.01
+    short = _coupler_curves(32, 6, 97)
+    cases = [(target, c) for c in curves[1:7]]
+    cases += [(target, np.roll(curves[0], 141, axis=0)[::-1] * 1.02)]
+    cases += [(target[::3], c) for c in short[:4]]
+    for t, c in cases:
+        fast = dtw(t, c, invariant=True)
+        slow = dtw_invariant_bruteforce(t, c)
+        assert fast == pytest.approx(slow, rel=1e-9, abs=0), (len(t), len(c))
+        value, shift, rev = dtw_align(t, c)
+        cc = c[::-1] if rev else c
+        assert dtw(t, np.roll(cc, -shift, axis=0)) == pytest.approx(value, rel=1e-12)
+    batch = dtw_batch(target, curves[1:7], invariant=True)
+    np.testing.assert_array_equal(batch, [dtw(target, c, invariant=True) for c in curves[1:7]])
+    arc = curves[1][40:250]  # an open candidate: both directions only
+    assert dtw(target, arc, invariant=True) == min(dtw(target, arc), dtw(target, arc[::-1]))
+    assert dtw_invariant_bruteforce(target, arc) == dtw(target, arc, invariant=True)
