@@ -5,7 +5,9 @@ Run: .venv/bin/python bench/bench_dtw.py   (about 20-40 s; JIT warm-up excluded 
 Pairs are random smooth closed curves (a few Fourier harmonics plus 1% noise). Peers get the
 already normalized curves, so every column times the same DP on the same numbers; "dtw()" is
 our public call including validation and normalization, "kernel" the numba DP alone.
-Timings are the best of several repeats of a loop (time.perf_counter).
+Timings are the median of several repeats of a loop (time.perf_counter); the invariant rows
+time the public call ``dtw_batch(target, cands, invariant=True)`` with default arguments on
+one thread, per pair, on random pairs and on a pool of simulated four-bar coupler curves.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def smooth_curve(rng: np.random.Generator, m: int, noise: float = 0.01) -> np.nd
 
 
 def per_call(fn, args_list, repeats: int = 5, min_time: float = 0.2) -> float:
-    """Best-of-`repeats` seconds per call of fn(*args) over args_list (looped to min_time)."""
+    """Median-of-`repeats` seconds per call of fn(*args) over args_list (looped to min_time)."""
     loops = 1
     while True:
         t0 = time.perf_counter()
@@ -52,14 +54,50 @@ def per_call(fn, args_list, repeats: int = 5, min_time: float = 0.2) -> float:
         if time.perf_counter() - t0 >= min_time / repeats or loops >= 1 << 12:
             break
         loops *= 2
-    best = float("inf")
+    times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         for _ in range(loops):
             for args in args_list:
                 fn(*args)
-        best = min(best, (time.perf_counter() - t0) / (loops * len(args_list)))
-    return best
+        times.append((time.perf_counter() - t0) / (loops * len(args_list)))
+    return float(np.median(times))
+
+
+def coupler_pool(seed: int, count: int) -> np.ndarray:
+    """(k, 360, 2) closed coupler curves of perturbed crank-rocker four-bars: a pool."""
+    from engine import simulate_batch
+
+    rng = np.random.default_rng(seed)
+    base = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
+    res = simulate_batch("RRRR", base + 0.08 * rng.normal(size=(count, 5, 2)))
+    return res.coupler[res.closed & (res.n_valid == 360)]
+
+
+def invariant_batch_rows(target, cands, label):
+    """Per-pair seconds of the public invariant and plain batch calls, 1 thread, + peer."""
+    from dtaidistance import dtw_ndim
+
+    D.dtw_batch(target, cands[:2], invariant=True)
+    t_inv = per_call(lambda: D.dtw_batch(target, cands, invariant=True), [()], 3) / len(cands)
+    t_plain = per_call(lambda: D.dtw_batch(target, cands), [()], 3) / len(cands)
+    t_one = per_call(lambda t, c: D.dtw(t, c, invariant=True), [(target, c) for c in cands], 3)
+    peer = [D._prepare(target, c)[1:] for c in cands[:8]]
+    args = [(np.c_[tx, ty], np.c_[cx, cy]) for tx, ty, cx, cy in peer]
+    t_dd = per_call(dtw_ndim.distance_fast, args, repeats=3)
+    print(f"  {label}: {len(cands)} pairs {INV_N} x {INV_M}, 1 thread, us/pair")
+    print(f"    dtw_batch(target, cands, invariant=True) {t_inv * 1e6:9.1f}"
+          f"  ({t_inv / t_plain:.1f}x plain)")
+    print(f"    dtw(target, cand, invariant=True) calls  {t_one * 1e6:9.1f}")
+    print(f"    dtw_batch(target, cands) (plain)         {t_plain * 1e6:9.1f}")
+    print(f"    peer: dtaidistance distance_fast (plain) {t_dd * 1e6:9.1f}")
+
+
+def engine_target(curve: np.ndarray) -> np.ndarray:
+    """The DTW target of a curve as the pipeline builds it (B-spline, 200 points)."""
+    import engine
+
+    return engine.target_points(curve, n=INV_N)
 
 
 def main() -> None:
@@ -145,6 +183,14 @@ def main() -> None:
           f"{t_bf / t_inv_b:>11.1f}x")
     print(f"  {'brute force (720 plain DPs)':<36}{t_bf * 1e3:>10.3f}{1.0:>11.1f}x")
     print(f"  max |fast - brute force| = {diff_inv:.2e}")
+    numba.set_num_threads(1)
+    inv_target = smooth_curve(np.random.default_rng(2), INV_N)
+    random_cands = np.stack([smooth_curve(rng, INV_M) for _ in range(16)])
+    pool = coupler_pool(3, 40)
+    pool_target = engine_target(pool[0])
+    print("public invariant call (exact: every shift, both directions)")
+    invariant_batch_rows(inv_target, random_cands, "random smooth pairs")
+    invariant_batch_rows(pool_target, pool[1:33], "four-bar coupler pool")
     print(f"total bench time {time.perf_counter() - t_start:.1f} s")
 
 
