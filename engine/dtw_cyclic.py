@@ -25,11 +25,12 @@ additions on tied paths (~1e-15 relative; in practice bit-identical).
 Speed-ups that keep it exact. (1) Only "pivot" shifts 0, 17, 34, ... go through the
 recursion (band DP + backtrack); the 16 shifts between two solved pivots share their band and
 run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a small
-subtree is solved, a lower bound valid for every shift in it (each such path visits the
-columns common to those shifts: the sum of their minimum cell costs over the band, summed in
-path order so it bounds the floating-point sums too) is compared with the best value found so
-far; a subtree whose bound is strictly larger is skipped. The reversed direction starts with
-the forward direction's best as its bound. Memory: O(n (n + m)) for the invariant kernel.
+subtree is solved, `_relaxed_lower_bound` (its band DP with the start and end free within the
+subtree's shifts: a superset of their paths, summed in the same order, so it bounds the
+floating-point values too) is compared with the best value found so far; a subtree whose
+bound is strictly larger is skipped. The caller (`engine.dtw`) solves each direction from the
+shift nearest the target's start point, and the reversed direction starts with the forward
+direction's best as its bound. Memory: O(n (n + m)) for the invariant kernel.
 """
 
 from __future__ import annotations
