@@ -4,13 +4,15 @@ Run: NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_fidelity.py [N_VAL]   (abo
 
 Pools: engine.synthesize(curve, strategy='combined', generator='model', dtw_mode='plain',
 preset='curve') on the bundled sample curve (seed 0) and the first N_VAL (default 20)
-validation curves (engine.study.target_of, seed i as in the study). For each pool the curve
-pick (lowest DTW) is reported raw, after engine.alignment.align_batch (without and with the
-mirror images) and after engine.refinement.refine_top(k=3) of the aligned pool (curve preset),
+validation curves (engine.evaluation.samples.target_of, seed i as in the study). For each pool the curve
+pick (lowest DTW) is reported raw, after engine.synthesis.alignment.align_batch (without and with the
+mirror images) and after engine.synthesis.fidelity.refine_pool(pool, 3) of the default (aligned)
+pool (curve preset),
 with medians over the curves. Timings, one core, default arguments: align_batch of the pool
 (median of REPEATS) beside the peer engine.dtw_batch of the same pool (one DTW per candidate,
-what scoring costs), and refine_top(k=3) beside the peer the pipeline has today (its
-Nelder-Mead `_refine` of the selected candidate, 200 evaluations), with that peer's DTW.
+what scoring costs), and refine_pool(pool, 3) beside the peer the pipeline had before
+(bench/peer_nelder_mead.py: Nelder-Mead on the selected candidate, 200 evaluations), with that
+peer's DTW.
 """
 
 from __future__ import annotations
@@ -22,14 +24,15 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from engine.pipeline import _refine as pipeline_refine  # noqa: E402  (the peer)
+from peer_nelder_mead import nelder_mead_refine  # noqa: E402  (the peer)
 
 import engine  # noqa: E402
 from engine.evaluation.samples import load_valset, target_of  # noqa: E402
 from engine.synthesis.alignment import align_batch  # noqa: E402
-from engine.synthesis.refinement import refine_top  # noqa: E402
+from engine.synthesis.fidelity import refine_pool  # noqa: E402
 
 REPEATS = 5
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"
@@ -46,7 +49,7 @@ def median_time(call, repeats=REPEATS):
 
 def measure(name, curve, seed):
     pool = engine.synthesize(curve, strategy="combined", generator="model", dtw_mode="plain",
-                             preset="curve", seed=seed)
+                             preset="curve", seed=seed, align=False)
     c = pool.candidates
     args = ([x.mech_type for x in c], [x.joints for x in c], [x.trajectory for x in c],
             [x.closed for x in c], pool.target)
@@ -54,19 +57,20 @@ def measure(name, curve, seed):
     t_align, al = median_time(lambda: align_batch(*args, invariant=False))
     t_mirror, alm = median_time(lambda: align_batch(*args, invariant=False, mirror=True), 3)
     d = np.array([a.dtw for a in al])
-    loss = np.array([x.l_smooth for x in c])  # alignment without mirror keeps every L_smooth
+    aligned_pool = engine.synthesize(curve, strategy="combined", generator="model", dtw_mode="plain",
+                                     preset="curve", seed=seed)  # the default: aligned
     t0 = time.perf_counter()
-    refined = refine_top([x.mech_type for x in c], [a.joints for a in al], d, loss, pool.target,
-                         invariant=False, k=3, alpha=pool.alpha, w_c=1.0, w_s=0.0)
+    refined_pool = refine_pool(aligned_pool, 3)
     t_refine = time.perf_counter() - t0
+    refined = [x for x in refined_pool.candidates if x.strategy == "refined"]
     t0 = time.perf_counter()
-    peer = pipeline_refine(pool)
+    peer = nelder_mead_refine(pool)
     t_peer_refine = time.perf_counter() - t0
     row = {"name": name, "n": len(c), "raw": float(pool.dtw.min()), "aligned": float(d.min()),
            "mirror": float(min(a.dtw for a in alm)), "n_mirrored": sum(a.mirrored for a in alm),
            "refined": float(min([d.min()] + [r.dtw for r in refined])),
            "t_align": t_align, "t_mirror": t_mirror, "t_dtw_batch": t_peer, "t_refine": t_refine,
-           "evals": sum(r.evaluations for r in refined), "nm_dtw": peer["after"]["dtw"],
+           "evals": len(refined), "nm_dtw": peer["after"]["dtw"],
            "t_nm": t_peer_refine}
     if name == "sample":  # closed target: the invariant mode's cost too
         row["t_align_inv"], _ = median_time(lambda: align_batch(*args, invariant=True), 3)
@@ -82,7 +86,7 @@ def main(n_val: int = 20):
     measure("warm-up", curves[0][1], 0)  # compile / load the numba caches
     rows = []
     head = (f"{'curve':8} {'N':>4} {'raw':>6} {'align':>6} {'mirror':>6} {'#mir':>4} {'refine':>6}"
-            f" | {'align_s':>7} {'+mir_s':>7} {'dtwb_s':>7} | {'top3_s':>6} {'evals':>5}"
+            f" | {'align_s':>7} {'+mir_s':>7} {'dtwb_s':>7} | {'top3_s':>6} {'kept':>5}"
             f" | {'NM dtw':>6} {'NM_s':>5}")
     print(head)
     for name, curve, seed in curves:

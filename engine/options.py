@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 __all__ = [
-    "DEFAULT_PRESET", "DTW_MODES", "GENERATORS", "MIN_POSES", "PRESETS", "STRATEGIES",
+    "DEFAULT_GENERATOR", "DEFAULT_PRESET", "DTW_MODES", "GENERATORS", "MIN_POSES", "PRESETS", "STRATEGIES",
     "check_alpha", "check_choice", "check_steps", "check_w_c",
 ]
 
@@ -25,8 +25,11 @@ PRESETS: Mapping[str, float] = MappingProxyType({"curve": 1.0, "balanced": 0.5, 
 
 DEFAULT_PRESET = "balanced"
 
-GENERATORS = ("model", "retrieval")
-"""Mechanism generators: the trained Transformer, the retrieval database."""
+GENERATORS = ("model", "retrieval", "hybrid")
+"""Mechanism generators: the trained Transformer, the retrieval database, both in one pool."""
+
+DEFAULT_GENERATOR = "model"
+"""The product's generator (the CLI's and the TUI's default)."""
 
 DTW_MODES = ("plain", "invariant")
 """DTW as the paper (ends pinned), or minimized over start shifts and directions."""

@@ -13,10 +13,13 @@ import shutil
 
 import numpy as np
 import pytest
+
+import engine
 import torch
 from tiny import TINY, tiny_model
 
-from engine.evaluation.report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines
+from engine.evaluation.report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines, stage_strategies
+from engine.evaluation.stages import STAGES
 from engine.evaluation.samples import (
     RESULTS,
     ROW_CONDITIONS,
@@ -71,24 +74,27 @@ def test_files_and_layout(study):
     with open(out / "samples.csv", newline="") as fh:
         assert next(csv.reader(fh)) == list(SAMPLE_COLUMNS)
     rows = _csv(out / "samples.csv")
-    assert [(int(r["sample"]), r["strategy"], r["condition"]) for r in rows] == [
-        (i, s, c) for i in range(N) for s in STUDY_STRATEGIES for c in ROW_CONDITIONS]
+    assert [(int(r["sample"]), r["stage"], r["strategy"], r["condition"]) for r in rows] == [
+        (i, st, s, c) for i in range(N) for st in STAGES for s in stage_strategies(st, STUDY_STRATEGIES)
+        for c in ROW_CONDITIONS]
+    assert {r["generator"] for r in rows} == {"model"}
     with open(out / "table.csv", newline="") as fh:
         assert next(csv.reader(fh)) == list(TABLE_COLUMNS)
     table = _csv(out / "table.csv")
-    assert [(r["strategy"], r["condition"]) for r in table] == [
-        (s, c) for s in STUDY_STRATEGIES for c in ROW_CONDITIONS]
+    assert [(r["stage"], r["strategy"], r["condition"]) for r in table] == [
+        (st, s, c) for st in STAGES for s in stage_strategies(st, STUDY_STRATEGIES) for c in ROW_CONDITIONS]
     for r in table:  # medians and IQRs of samples.csv's values
         for col in ("dtw", "l_smooth"):
             v = [float(x[col]) for x in rows if x["strategy"] == r["strategy"]
-                 and x["condition"] == r["condition"]]
+                 and x["condition"] == r["condition"] and x["stage"] == r["stage"]]
             q25, med, q75 = np.percentile(v, [25, 50, 75])
             assert (float(r[f"{col}_q25"]), float(r[f"{col}_median"]), float(r[f"{col}_q75"])) == (q25, med, q75)
         paper = PAPER_TABLE1.get((r["strategy"], r["condition"]))
         assert r["paper_dtw_median"] == ("" if paper is None else repr(paper[0]))
     md = (out / "table.md").read_text()
     assert "| Strategy | Condition | Median DTW | IQR | Median L_smooth | IQR |" in md
-    assert md.count("| Random (expected) |") == 3 and "Headline comparisons" in md
+    assert md.count("| Random (expected) |") == 3 + 3 + 1 and "Headline comparisons" in md
+    assert "Floor: each validation curve's own mechanism" in md
     run = json.loads((out / "run.json").read_text())
     assert run["candidates_evaluated"] == N * 112 and run["samples_computed"] == N
     assert run["candidates_per_s"] > 0 and run["wall_s"] > 0 and run["versions"]["torch"]
@@ -102,10 +108,11 @@ def test_files_and_layout(study):
 
 def test_conditions_recomputed_from_the_pool(study, gen, valset):
     out, _, _ = study
-    rows = {(int(r["sample"]), r["strategy"], r["condition"]): r for r in _csv(out / "samples.csv")}
+    rows = {(int(r["sample"]), r["strategy"], r["condition"]): r for r in _csv(out / "samples.csv")
+            if r["stage"] == "raw"}
     for i in range(N):
         pool = synthesize(target_of(valset, i), strategy="combined", generator=gen, seed=i,
-                          dtw_mode="plain", alpha=0.5)
+                          dtw_mode="plain", alpha=0.5, align=False)
         assert pool.dtw_mode == "plain"
         for k, s in enumerate(STUDY_STRATEGIES):
             sub = [c for c in pool.candidates if s == "combined" or c.strategy == s]
@@ -125,6 +132,31 @@ def test_conditions_recomputed_from_the_pool(study, gen, valset):
         assert counts[0] + counts[1] == counts[2] == len(pool)
 
 
+def test_aligned_and_refined_stages(study, gen, valset):
+    """aligned: the pool the product builds (alignment on), selected as the paper does;
+    refined: each pick at least as good as the aligned one by its own score; the floor."""
+    out, _, _ = study
+    rows = {(int(r["sample"]), r["stage"], r["strategy"], r["condition"]): r for r in _csv(out / "samples.csv")}
+    run = json.loads((out / "run.json").read_text())
+    for i in range(N):
+        curve = target_of(valset, i)
+        pool = synthesize(curve, strategy="combined", generator=gen, seed=i, dtw_mode="plain", alpha=0.5)
+        for preset in ("curve", "balanced", "smooth"):
+            pick = pool.reweight(preset=preset).selected
+            got = rows[i, "aligned", "combined", preset]
+            assert (float(got["dtw"]), float(got["l_smooth"])) == pytest.approx((pick.dtw, pick.l_smooth), rel=1e-9)
+            ref = rows[i, "refined", "combined", preset]
+            if preset == "curve":
+                assert float(ref["dtw"]) <= float(got["dtw"]) + 1e-12
+            if preset == "smooth":
+                assert float(ref["l_smooth"]) <= float(got["l_smooth"]) + 1e-12
+        raw = rows[i, "raw", "combined", "curve"]
+        assert float(rows[i, "aligned", "combined", "curve"]["dtw"]) <= float(raw["dtw"]) + 1e-12
+        assert rows[i, "aligned", "combined", "random"]["l_smooth"] == rows[i, "raw", "combined", "random"]["l_smooth"]
+    floors = [engine.dtw(engine.target_points(target_of(valset, i)), target_of(valset, i)) for i in range(N)]
+    assert run["floor_dtw"]["median"] == pytest.approx(float(np.median(floors)), rel=1e-12)
+
+
 def test_random_draw_is_seeded_and_within_the_pool(study, gen, valset, tmp_path):
     out, _, _ = study
     other = run_study(tmp_path, samples=N, generator=gen, workers=1, valset=valset, seed=5)
@@ -135,7 +167,8 @@ def test_random_draw_is_seeded_and_within_the_pool(study, gen, valset, tmp_path)
             if r["condition"] != "random":
                 continue
             rec = records[int(r["sample"])]
-            pairs = {(d, l) for d, l, st in zip(rec["dtw"], rec["l_smooth"], rec["strategy"])
+            dtw = rec["dtw"] if r["stage"] == "raw" else rec["dtw_aligned"]  # never refined
+            pairs = {(d, l) for d, l, st in zip(dtw, rec["l_smooth"], rec["strategy"])
                      if r["strategy"] == "combined" or st == r["strategy"]}
             assert (float(r["dtw"]), float(r["l_smooth"])) in pairs
     assert other.run["settings"]["seed"] == 5
@@ -191,7 +224,8 @@ def test_subset_of_strategies_and_bad_arguments(study, gen, valset, tmp_path):
     assert res.computed == [] and {r["strategy"] for r in res.table} == {"combined"}
     assert "combined_minus_affine_curve_dtw" not in {h["name"] for h in res.headlines}
     for kw in ({"strategies": ["dense"]}, {"samples": 0}, {"samples": 501}, {"alpha": 2.0},
-               {"dtw_mode": "cyclic"}, {"seed": -1}, {"workers": 0}):
+               {"dtw_mode": "cyclic"}, {"seed": -1}, {"workers": 0}, {"stages": ["polished"]},
+               {"stages": []}):
         with pytest.raises(ValueError):
             run_study(tmp_path / "bad", **{"generator": gen, "valset": valset, **kw})
 
@@ -208,9 +242,10 @@ def test_bad_steps_fail_before_any_work(gen, valset, tmp_path, steps):
 def test_headlines_against_the_paper():
     rows = []
     for (s, c), (d, _, l, _) in PAPER_TABLE1.items():
-        rows.append({"strategy": s, "condition": c, "dtw_median": d, "l_smooth_median": l})
+        rows.append({"stage": "raw", "strategy": s, "condition": c, "dtw_median": d, "l_smooth_median": l})
     for s in STUDY_STRATEGIES:
-        rows.append({"strategy": s, "condition": "random_mean", "dtw_median": 1.0, "l_smooth_median": 1.0})
+        rows.append({"stage": "raw", "strategy": s, "condition": "random_mean", "dtw_median": 1.0,
+                     "l_smooth_median": 1.0})
     h = {(x["name"], x["strategy"]): x for x in headlines(rows)}
     red = h["smooth_vs_random_l_smooth_reduction", "combined"]
     assert red["ours"] == red["paper"] == pytest.approx(1 - 0.026 / 0.294) and red["target"] == 0.91

@@ -58,6 +58,12 @@ def pool(gen, curve):
     return synthesize(curve, generator=gen, seed=0)
 
 
+@pytest.fixture(scope="module")
+def raw_pool(gen, curve):
+    """The paper's pipeline exactly: each candidate where the generator put it."""
+    return synthesize(curve, generator=gen, seed=0, align=False)
+
+
 # --- grids ----------------------------------------------------------------------------------
 
 def test_grids_are_the_papers():
@@ -143,14 +149,14 @@ def test_trajectories_are_the_mechanisms_motion(pool):
         assert np.isclose(s.cv_s, c.cv_s, rtol=1e-12) and np.isclose(s.j_hat, c.j_hat, rtol=1e-12)
 
 
-def test_affine_rows_are_mapped_back(pool, gen, curve):
+def test_affine_rows_are_mapped_back(raw_pool, gen, curve):
     """An affine row's mechanism is the decoded joints taken back by the inverse transform
     (then out of the canonical frame), and its path is the transformed query's path mapped
     back, tau = R^T (tau~ - t)."""
     inp = prepare_curve(curve)
     grid = sampling.grid("combined")
     _, type_idx, joints = _decode_grid(gen, inp, grid, None, None, None, 0)  # the pipeline's call (defaults)
-    checked = 0
+    checked, pool = 0, raw_pool
     for c in pool.candidates:
         gp = grid[c.id]
         n = int(engine.get_topology(c.mech_type).n_joints)
@@ -246,16 +252,45 @@ def test_fixed_type_and_plain_dtw(gen, curve):
     assert any(c.transmission_angle is not None for c in p.candidates)
 
 
-def test_refinement_is_bounded_and_never_worse(gen, curve):
-    p = synthesize(curve, strategy="affine", generator=gen, seed=0, refine=True)
-    r = p.refinement
-    assert r["candidate_id"] == p.selected.id and r["n_evals"] <= 200
-    assert r["before"]["score"] == pytest.approx(p.selected.score, abs=1e-9)
-    assert r["after"]["score"] <= r["before"]["score"]
-    start, end = p.selected.mechanism, r["after"]["mechanism"]
-    assert end.mech_type == start.mech_type
-    assert np.all(np.abs(end.joints - start.joints) <= 0.2 * start.size() + 1e-12)
-    assert "refinement" in json.loads(json.dumps(p.to_dict()))
+def test_refined_candidates_join_the_pool(gen, curve):
+    base = synthesize(curve, strategy="affine", generator=gen, seed=0)
+    p = synthesize(curve, strategy="affine", generator=gen, seed=0, refine=3)
+    refined = [c for c in p.candidates if c.strategy == "refined"]
+    assert 1 <= len(refined) <= 3 and len(p) == len(base) + len(refined)
+    by_id = {c.id: c for c in base.candidates}
+    assert len({c.parent for c in refined}) == len(refined)  # distinct parents
+    for c in refined:
+        parent = by_id[c.parent]
+        assert c.id >= p.grid_size and c.mech_type == parent.mech_type
+        assert c.generator == parent.generator and dict(c.params) == dict(parent.params)
+        # refined for the pool's weights: it scores below its parent in the parent's pool
+        s = engine.select(np.r_[base.dtw, c.dtw], np.r_[[x.l_smooth for x in base.candidates], c.l_smooth],
+                          base.weights)
+        assert s == len(base) or base.candidates[s].score <= parent.score
+        again = engine.simulate(c.mechanism)  # the refined mechanism traces the reported path
+        np.testing.assert_allclose(again.coupler, c.trajectory, atol=1e-9)
+        assert engine.dtw(p.target, c.trajectory, invariant=p.dtw_mode == "invariant") == pytest.approx(c.dtw)
+    # the selection ran again over the whole pool
+    assert p.selected is p.candidates[engine.select(p.dtw, [c.l_smooth for c in p.candidates], p.weights)]
+    assert p.selected.score <= min(c.score for c in p.candidates)
+    rows = json.loads(json.dumps(p.to_dict()))["candidates"]
+    assert [r["parent"] for r in rows if r["strategy"] == "refined"] == [c.parent for c in refined]
+    with pytest.raises(ValueError):
+        synthesize(curve, generator=gen, refine=-1)
+
+
+def test_alignment_never_raises_dtw_and_keeps_smoothness(gen, curve):
+    raw = synthesize(curve, strategy="combined", generator=gen, seed=0, align=False)
+    aligned = synthesize(curve, strategy="combined", generator=gen, seed=0)
+    assert raw.aligned is False and aligned.aligned is True
+    assert [c.id for c in raw.candidates] == [c.id for c in aligned.candidates]
+    for a, b in zip(raw.candidates, aligned.candidates):
+        assert b.dtw_raw == a.dtw == a.dtw_raw and b.dtw <= b.dtw_raw
+        assert b.cv_s == pytest.approx(a.cv_s, rel=1e-6, abs=1e-12)
+        assert b.j_hat == pytest.approx(a.j_hat, rel=1e-6, abs=1e-12)
+    assert np.median(aligned.dtw) < np.median(raw.dtw)
+    c = aligned.candidates[int(np.argmin(aligned.dtw))]
+    np.testing.assert_allclose(engine.simulate(c.mechanism).coupler, c.trajectory, atol=1e-9)
 
 
 def test_bad_arguments(gen, curve, monkeypatch, tmp_path):
@@ -265,7 +300,7 @@ def test_bad_arguments(gen, curve, monkeypatch, tmp_path):
             synthesize(curve, **{"generator": gen, **kw})
     with pytest.raises(engine.CurveError):
         synthesize(tmp_path / "missing.csv", generator=gen)
-    monkeypatch.setattr("engine.synthesis.pipeline.DEFAULT_PATH", tmp_path / "none.pt")
+    monkeypatch.setattr("engine.synthesis.generators.DEFAULT_PATH", tmp_path / "none.pt")
     with pytest.raises(FileNotFoundError):
         synthesize(curve)
     with pytest.raises(FileNotFoundError):
@@ -314,7 +349,8 @@ def test_cli_json_to_stdout_only(model_file, capsys):
     assert "Pareto set" in err
     assert len(data["candidates"]) == 1 and data["selected_index"] == 0
     c = data["candidates"][0]
-    assert c["selected"] and c["pareto"] and c["strategy"] == "crank" and c["params"]["crank_r"] > 0
+    assert c["selected"] and c["pareto"] and c["strategy"] in ("crank", "refined")
+    assert c["params"]["crank_r"] > 0 and (c["parent"] is not None) == (c["strategy"] == "refined")
     assert data["weights"]["w_c"] == 0.7 and data["dtw_mode"] == "plain"
     assert set(c) >= {"id", "strategy", "params", "type", "joints", "dsl", "closed", "trajectory",
                       "dtw", "l_smooth", "cv_s", "j_hat", "score", "pareto", "selected"}

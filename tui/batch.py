@@ -37,16 +37,19 @@ def evaluate(args) -> int:
     if not (math.isfinite(args.alpha) and 0.0 <= args.alpha <= 1.0):
         return fail(f"--alpha must lie in [0, 1], got {args.alpha:g}")
     strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    stages = [s.strip() for s in args.stages.split(",") if s.strip()]
     settings = {"strategies": strategies, "generator": args.generator, "model": args.model,
                 "alpha": args.alpha, "seed": args.seed, "dtw_mode": args.dtw}
     try:
         from engine.model.checkpoint import ModelFileError
         from engine.synthesis.pipeline import get_generator
 
-        if args.generator == "model":
+        if args.generator in ("model", "hybrid"):
             get_generator(args.model)  # a missing or broken file: one line, before any work
     except (FileNotFoundError, ModelFileError) as exc:
         return fail(exc)
+    if args.generator in ("retrieval", "hybrid"):
+        retrieval_generator()  # built (first use) or loaded with a progress bar, then cached
     from rich.console import Console
 
     console = Console()
@@ -79,7 +82,7 @@ def evaluate(args) -> int:
 
         try:
             res = run_study(args.out, samples=args.samples, workers=args.workers,
-                            scheduler=args.scheduler, progress=show, **settings)
+                            scheduler=args.scheduler, progress=show, stages=stages, **settings)
         except (ValueError, ImportError) as exc:
             bar.stop()
             return fail(exc)
@@ -108,17 +111,24 @@ def print_study(console, res) -> None:
     table = Table(title=f"Median DTW ({run['settings']['dtw_mode']}) and L_smooth [IQR], "
                         f"N = {len(res.records)} (paper Table 1: N = 500)", box=box.SIMPLE_HEAD,
                   pad_edge=False)
-    for col in ("strategy", "condition", "DTW [IQR]", "L_smooth [IQR]", "paper", "paper"):
-        table.add_column(col, justify="left" if col in ("strategy", "condition") else "right", no_wrap=True)
+    for col in ("stage", "strategy", "condition", "DTW [IQR]", "L_smooth [IQR]", "paper", "paper"):
+        table.add_column(col, justify="left" if col in ("stage", "strategy", "condition") else "right",
+                         no_wrap=True)
     labels = {**CONDITION_LABELS, "random_mean": "E(random)"}
-    last = None
+    last = last_stage = None
     for r in res.table:
-        table.add_row(r["strategy"] if r["strategy"] != last else "", labels[r["condition"]],
+        if r["stage"] != last_stage:
+            last = None
+        table.add_row(r["stage"] if r["stage"] != last_stage else "",
+                      r["strategy"] if r["strategy"] != last else "", labels[r["condition"]],
                       f"{f(r['dtw_median'], 3)} [{f(r['dtw_q25'], 2)}, {f(r['dtw_q75'], 2)}]",
                       f"{f(r['l_smooth_median'], 3)} [{f(r['l_smooth_q25'], 3)}, {f(r['l_smooth_q75'], 3)}]",
                       f(r["paper_dtw_median"], 3), f(r["paper_l_smooth_median"], 3))
-        last = r["strategy"]
+        last, last_stage = r["strategy"], r["stage"]
     console.print(table)
+    floor = run.get("floor_dtw", {}).get("median")
+    if floor is not None:
+        console.print(f"floor (each curve's own mechanism): median DTW {floor:.3f}", soft_wrap=True)
     for h in res.headlines:
         style = "green" if h["meets"] else "red" if h["meets"] is False else None
         console.print(format_headline(h), style=style, markup=False, highlight=False, soft_wrap=True)
@@ -267,12 +277,13 @@ def _check_select(args):
         return str(exc)
     if args.generator == "retrieval":
         if args.model:
-            return "--model applies to --generator model only"
+            return "--model applies to --generator model or hybrid only"
         return mech_type, curve, retrieval_generator()
     try:
-        return mech_type, curve, get_generator(args.model)
+        model = get_generator(args.model)
     except (FileNotFoundError, ModelFileError) as exc:
         return str(exc)
+    return mech_type, curve, ([model, retrieval_generator()] if args.generator == "hybrid" else model)
 
 
 def _write_outputs(args, pool) -> str | None:
@@ -326,7 +337,8 @@ def select(args) -> int:
     try:
         pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
                           weights=args.weight, alpha=args.alpha, mech_type=mech_type,
-                          refine=args.refine, seed=args.seed, dtw_mode=args.dtw_mode)
+                          align=not args.no_align, refine=args.refine, seed=args.seed,
+                          dtw_mode=args.dtw_mode, model_path=args.model)
     except ValueError as exc:  # e.g. a curve the fit cannot use
         return fail(exc)
     if pool.selected is None:
@@ -370,9 +382,11 @@ def print_pool(pool, stderr: bool) -> None:
     console.print(table)
     c = pool.selected
     console.print(f"selected: id {c.id} ({c.strategy} {describe(c.params)}) {engine.format_dsl(c.mechanism)}")
-    if pool.refinement is not None:
-        r = pool.refinement
-        b, a = r["before"], r["after"]
-        console.print(f"refined ({r['n_evals']} evaluations, {r['seconds']:.2f} s): score {b['score']:.4f} -> "
-                      f"{a['score']:.4f}, DTW {b['dtw']:.4f} -> {a['dtw']:.4f}, L_smooth "
-                      f"{b['l_smooth']:.4f} -> {a['l_smooth']:.4f}")
+    by_id = {x.id: x for x in pool.candidates}
+    for r in (x for x in pool.candidates if x.strategy == "refined"):
+        p = by_id[r.parent]
+        console.print(f"refined #{p.id} -> #{r.id}: DTW {p.dtw:.4f} -> {r.dtw:.4f}, L_smooth "
+                      f"{p.l_smooth:.4f} -> {r.l_smooth:.4f}, score {p.score:.4f} -> {r.score:.4f}")
+    if "refine" in pool.timings:
+        console.print(f"refinement {pool.timings['refine']:.2f} s; alignment "
+                      f"{pool.timings.get('align', 0.0):.2f} s")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from engine.options import DTW_MODES, GENERATORS, PRESETS, STRATEGIES
+from engine.options import DEFAULT_GENERATOR, DTW_MODES, GENERATORS, PRESETS, STRATEGIES
 from tui import batch
 from tui.batch import ExitCode
 
@@ -39,11 +39,16 @@ def _build_parser() -> argparse.ArgumentParser:
     weight.add_argument("--weight", type=float, default=None, metavar="W_C",
                         help="w_c in [0, 1], the weight on DTW (w_s = 1 - w_c)")
     sel.add_argument("--alpha", type=float, default=0.5, help="L_smooth = alpha CV_s + (1 - alpha) J_hat")
-    sel.add_argument("--generator", choices=GENERATORS, default="model",
-                     help="candidate generator: the learned model (default) or nearest neighbours "
-                          "in a simulated database (built and cached on first use)")
+    sel.add_argument("--generator", choices=GENERATORS, default=DEFAULT_GENERATOR,
+                     help=f"candidate generator (default {DEFAULT_GENERATOR}): the learned model, "
+                          "nearest neighbours in a simulated database (built and cached on first "
+                          "use), or hybrid: both in one pool")
     sel.add_argument("--type", default=None, help="fix the mechanism type (e.g. RRRR)")
-    sel.add_argument("--refine", action="store_true", help="locally refine the selected candidate")
+    sel.add_argument("--refine", type=int, default=3, metavar="K",
+                     help="refine the K best candidates by least squares; they join the pool "
+                          "(default 3; 0: none)")
+    sel.add_argument("--no-align", action="store_true",
+                     help="keep each candidate where the generator put it (the paper's pipeline)")
     sel.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     sel.add_argument("--dtw-mode", choices=DTW_MODES, default=None,
                      help="default: invariant for a closed target, plain for an open one")
@@ -81,7 +86,7 @@ def _add_tui_parser(sub) -> None:
                         help="selection weights (default balanced; keys 1 2 3)")
     weight.add_argument("--weight", type=float, default=None, metavar="W_C", help="w_c in [0, 1]")
     tui.add_argument("--alpha", type=float, default=0.5, help="L_smooth's CV_s weight in [0, 1]")
-    tui.add_argument("--generator", choices=GENERATORS, default="model",
+    tui.add_argument("--generator", choices=GENERATORS, default=DEFAULT_GENERATOR,
                      help="the generator to start with (`g` cycles them)")
     tui.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     tui.add_argument("--model", metavar="PATH", default=None,
@@ -121,7 +126,11 @@ def _add_evaluate_parser(sub) -> None:
     ev.add_argument("--strategies", default="affine,crank,combined",
                     help="comma-separated, of affine, crank, combined (default all three; one "
                          "combined pool per sample, the others are its subsets)")
-    ev.add_argument("--generator", choices=GENERATORS, default="model", help="candidate generator")
+    ev.add_argument("--generator", choices=GENERATORS, default=DEFAULT_GENERATOR,
+                    help=f"candidate generator (default {DEFAULT_GENERATOR})")
+    ev.add_argument("--stages", default="raw,aligned,refined",
+                    help="comma-separated, of raw (the paper's pipeline), aligned, refined "
+                         "(default all three)")
     ev.add_argument("--model", metavar="PATH", help="model weights (default engine/data/generator.pt)")
     ev.add_argument("--alpha", type=float, default=0.5, help="L_smooth = alpha CV_s + (1 - alpha) J_hat")
     ev.add_argument("--seed", type=int, default=0, help="sample i's pool uses seed + i (default 0)")

@@ -18,12 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.evaluation.stages import STAGES, stage_fields
 from engine.options import GENERATORS, PRESETS
+from engine.synthesis.generators import generator_label, generator_members
 from engine.synthesis.pipeline import get_generator, resolve_generator_spec, synthesize
 from engine.synthesis.selection import select, weights_for
 
 __all__ = ["FORMAT", "GRID_SIZE", "RESULTS", "ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyResult",
-           "WORKER", "check_strategies", "compute_sample", "init_worker", "load_results",
+           "WORKER", "check_stages", "check_strategies", "compute_sample", "init_worker", "load_results",
            "load_valset", "one_torch_thread", "resolve_generator", "sample_conditions",
            "sample_pool", "set_threads", "target_of"]
 
@@ -32,7 +34,7 @@ ROW_CONDITIONS = ("random", "random_mean", "curve", "balanced", "smooth")
 """Conditions of samples.csv and the table, in order (random_mean: the random expectation)."""
 GRID_SIZE = 112  # grid points decoded and evaluated per sample (the combined grid)
 RESULTS = "results.jsonl"
-FORMAT = "smoothsynth-study-1"
+FORMAT = "smoothsynth-study-2"
 
 
 # ---- inputs -----------------------------------------------------------------------------
@@ -69,10 +71,11 @@ def target_of(valset: dict, i: int) -> np.ndarray:
 # ---- per-sample work (runs in a worker: engine.evaluation.backends) ----------------------------
 
 def sample_pool(i: int, curve: np.ndarray, params: dict, gen):
-    """Sample i's combined pool (`engine.synthesize`; params: seed, alpha, dtw_mode, steps)."""
+    """Sample i's raw combined pool: the paper's pipeline (`engine.synthesize`, align=False;
+    params: seed, alpha, dtw_mode, steps)."""
     return synthesize(curve, strategy="combined", generator=gen, preset="curve",
                       alpha=params["alpha"], seed=params["seed"] + i, dtw_mode=params["dtw_mode"],
-                      steps=params["steps"])
+                      steps=params["steps"], align=False)
 
 
 def compute_sample(i: int, curve: np.ndarray, params: dict, gen) -> dict:
@@ -84,26 +87,36 @@ def compute_sample(i: int, curve: np.ndarray, params: dict, gen) -> dict:
         return {"sample": i, "error": " ".join(str(exc).split()), "grid": GRID_SIZE,
                 "seconds": time.perf_counter() - t0}
     c = pool.candidates
-    return {"sample": i, "grid": pool.grid_size, "ids": [x.id for x in c],
-            "strategy": [x.strategy for x in c], "dtw": [x.dtw for x in c],
-            "l_smooth": [x.l_smooth for x in c], "cv_s": [x.cv_s for x in c],
-            "j_hat": [x.j_hat for x in c], "dropped": {k: v for k, v in pool.dropped.items() if v},
-            "seconds": time.perf_counter() - t0}
+    rec = {"sample": i, "grid": pool.grid_size, "ids": [x.id for x in c],
+           "strategy": [x.strategy for x in c], "generator": [x.generator for x in c],
+           "dtw": [x.dtw for x in c], "l_smooth": [x.l_smooth for x in c],
+           "cv_s": [x.cv_s for x in c], "j_hat": [x.j_hat for x in c],
+           "dropped": {k: v for k, v in pool.dropped.items() if v}}
+    rec.update(stage_fields(pool, curve, params.get("stages", ("raw",))))
+    rec["seconds"] = time.perf_counter() - t0
+    return rec
 
 
 # ---- conditions -------------------------------------------------------------------------
 
-def sample_conditions(rec: dict, strategy: str, seed: int) -> dict:
-    """condition -> (dtw, l_smooth, candidate id or None) of one sample and strategy, and
-    'candidates' -> the strategy's pool size. Values are None for an empty pool."""
-    k = STUDY_STRATEGIES.index(strategy)
+def _objectives(rec: dict, strategy: str, stage: str) -> tuple[list, np.ndarray, np.ndarray]:
+    """(ids, dtw, l_smooth) of a sample's candidates of `strategy` at `stage` (the refined
+    stage's pool before refinement: the aligned one)."""
     if "error" in rec:
-        ids, d, l = [], np.zeros(0), np.zeros(0)
-    else:
-        keep = [j for j, s in enumerate(rec["strategy"]) if strategy == "combined" or s == strategy]
-        ids = [rec["ids"][j] for j in keep]
-        d = np.asarray([rec["dtw"][j] for j in keep], np.float64)
-        l = np.asarray([rec["l_smooth"][j] for j in keep], np.float64)
+        return [], np.zeros(0), np.zeros(0)
+    keep = [j for j, s in enumerate(rec["strategy"]) if strategy == "combined" or s == strategy]
+    dtw = rec["dtw"] if stage == "raw" else rec["dtw_aligned"]
+    return ([rec["ids"][j] for j in keep], np.asarray([dtw[j] for j in keep], np.float64),
+            np.asarray([rec["l_smooth"][j] for j in keep], np.float64))
+
+
+def sample_conditions(rec: dict, strategy: str, seed: int, stage: str = "raw") -> dict:
+    """condition -> (dtw, l_smooth, candidate id or None) of one sample, strategy and stage
+    (`engine.evaluation.stages`), and 'candidates' -> the strategy's pool size. Values are None
+    for an empty pool. A refined pick's id is the pool's grid size plus its index among the
+    preset's refined candidates."""
+    k = STUDY_STRATEGIES.index(strategy)
+    ids, d, l = _objectives(rec, strategy, stage)
     out = {"candidates": len(ids)}
     if not ids:
         return out | dict.fromkeys(ROW_CONDITIONS, (None, None, None))
@@ -111,8 +124,13 @@ def sample_conditions(rec: dict, strategy: str, seed: int) -> dict:
     out["random"] = (float(d[r]), float(l[r]), ids[r])
     out["random_mean"] = (float(d.mean()), float(l.mean()), None)
     for preset in PRESETS:
-        j = select(d, l, weights_for(preset))
-        out[preset] = (float(d[j]), float(l[j]), ids[j])
+        pd, pl, pid = d, l, ids
+        if stage == "refined":
+            extra = rec["refined"][preset]
+            pd, pl = np.r_[d, extra["dtw"]], np.r_[l, extra["l_smooth"]]
+            pid = ids + [rec["grid"] + n for n in range(len(extra["dtw"]))]
+        j = select(pd, pl, weights_for(preset))
+        out[preset] = (float(pd[j]), float(pl[j]), pid[j])
     return out
 
 
@@ -165,8 +183,21 @@ def resolve_generator(generator, model):
         if generator not in GENERATORS:
             raise ValueError(f"generator {generator!r} is not available; choose one of: "
                              f"{', '.join(GENERATORS)}")
+        if generator == "hybrid":
+            return [gen for _, gen in generator_members("hybrid", model)], generator
         return (get_generator(model) if generator == "model" else resolve_generator_spec(generator)), generator
-    return generator, "custom"
+    if isinstance(generator, (list, tuple)):
+        return list(generator), "+".join(generator_label(g) for g in generator)
+    return generator, generator_label(generator)
+
+
+def check_stages(stages) -> tuple[str, ...]:
+    """The study's stages in STAGES order; ValueError for an unknown or empty list."""
+    stages = tuple(stages)
+    bad = [s for s in stages if s not in STAGES]
+    if bad or not stages:
+        raise ValueError(f"stages must be names among {', '.join(STAGES)}, got {', '.join(stages) or 'none'}")
+    return tuple(s for s in STAGES if s in stages)
 
 
 def check_strategies(strategies) -> tuple[str, ...]:

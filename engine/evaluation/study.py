@@ -51,11 +51,13 @@ from engine.evaluation.samples import (
     RESULTS,
     STUDY_STRATEGIES,
     StudyResult,
+    check_stages,
     check_strategies,
     load_results,
     load_valset,
     resolve_generator,
 )
+from engine.evaluation.stages import STAGES
 from engine.options import DTW_MODES, check_alpha, check_steps
 
 __all__ = ["StudyMismatch", "run_study"]
@@ -177,10 +179,11 @@ def _run_info(key, args, strategies, model, backend, scheduler, address, records
 def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, generator="model",
               model=None, alpha: float = 0.5, seed: int = 0, dtw_mode: str = "plain",
               workers: int | None = None, scheduler=None, progress: Progress | None = None,
-              valset=None, steps: int = 360) -> StudyResult:
+              valset=None, steps: int = 360, stages=STAGES) -> StudyResult:
     """Run (or resume) the study into `out_dir` and write its outputs (module doc).
 
-    generator: 'model' (the weights at `model`, default the shipped ones) or a Generator.
+    generator: 'model' (the weights at `model`, default the shipped ones), 'retrieval',
+    'hybrid' (both in one pool) or a Generator. stages: of `engine.evaluation.stages.STAGES`.
     workers: local processes (default: the usable CPUs; 1 runs in this process). scheduler:
     a Dask scheduler address (or a distributed Client); workers is then ignored.
     progress: called as progress(done, total, candidates per second, seconds left or None).
@@ -189,12 +192,13 @@ def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, gener
     """
     t_start = time.perf_counter()
     strategies = check_strategies(strategies)
+    stages = check_stages(stages)
     vs = load_valset(valset)
     args = _check_args(samples, alpha, seed, dtw_mode, workers, steps, len(vs["curve"]))
     samples, workers = args["samples"], args["workers"]
     gen, label = resolve_generator(generator, model)
     params = {"seed": args["seed"], "alpha": args["alpha"], "dtw_mode": dtw_mode,
-              "steps": args["steps"]}
+              "steps": args["steps"], "stages": list(stages)}
     key = {**params, "generator": label, "generator_digest": _generator_digest(gen),
            "sampling": getattr(gen, "sampling", None), "valset_digest": _valset_digest(vs)}
     out = Path(out_dir)
@@ -230,6 +234,6 @@ def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, gener
     records = [done[i] for i in range(samples)]
     run = _run_info(key, args, strategies, model, backend, scheduler, address, records, done,
                     computed, state["candidates"], work_s)
-    res = write_report(out, records, strategies, args["seed"], run, t_start)
+    res = write_report(out, records, strategies, args["seed"], run, t_start, stages, label)
     res.computed = computed
     return res

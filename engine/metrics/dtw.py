@@ -31,6 +31,7 @@ __all__ = [
     "DTWAlignment",
     "dtw",
     "dtw_align",
+    "dtw_align_batch",
     "dtw_batch",
     "dtw_invariant_bruteforce",
     "dtw_shift_values",
@@ -296,6 +297,19 @@ def _batch(tx, ty, fx, fy, offsets, invariant, closed, out):
             out[c] = np.sqrt(_dtw_sq(tx, ty, fx[s:e], fy[s:e]))
 
 
+@njit(cache=True, nogil=True, parallel=True)
+def _align_batch(tx, ty, fx, fy, offsets, closed, out):
+    """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`_batch`'s rows)."""
+    for c in prange(out.shape[0]):
+        s = offsets[c]
+        e = offsets[c + 1]
+        res = np.empty(3)
+        _invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
+        out[c, 0] = np.sqrt(res[0])
+        out[c, 1] = res[1]
+        out[c, 2] = res[2]
+
+
 # ----------------------------------------------------------------------------------------
 # public API
 # ----------------------------------------------------------------------------------------
@@ -416,15 +430,33 @@ def dtw_batch(
     if not invariant:
         _batch(tx, ty, fx, fy, offsets, False, np.zeros(n_c, dtype=np.bool_), out)
         return out
-    if closed is None:
-        flags = np.array(
-            [_auto_closed(flat[offsets[k]:offsets[k + 1]]) for k in range(n_c)], dtype=np.bool_
-        )
-    elif np.ndim(closed) == 0:
-        flags = np.full(n_c, bool(closed))
-    else:
-        flags = np.asarray(closed, dtype=np.bool_).reshape(-1)
-        if flags.shape[0] != n_c:
-            raise ValueError(f"closed has {flags.shape[0]} entries for {n_c} candidates")
-    _batch(tx, ty, fx, fy, offsets, True, flags, out)
+    _batch(tx, ty, fx, fy, offsets, True, _closed_flags(closed, flat, offsets), out)
     return out
+
+
+def _closed_flags(closed, flat, offsets) -> np.ndarray:
+    """(N,) bool closedness of packed candidates: None auto-detects each, a bool is for all."""
+    n_c = offsets.shape[0] - 1
+    if closed is None:
+        return np.array([_auto_closed(flat[offsets[k]:offsets[k + 1]]) for k in range(n_c)], dtype=np.bool_)
+    if np.ndim(closed) == 0:
+        return np.full(n_c, bool(closed))
+    flags = np.asarray(closed, dtype=np.bool_).reshape(-1)
+    if flags.shape[0] != n_c:
+        raise ValueError(f"closed has {flags.shape[0]} entries for {n_c} candidates")
+    return flags
+
+
+def dtw_align_batch(target, candidates, closed=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`dtw_align` of every candidate in one parallel call: (values (N,) float64, shifts (N,)
+    int64, reversed (N,) bool); `candidates` and `closed` as in `dtw_batch`. The values are
+    bit for bit `dtw_batch(..., invariant=True)`'s."""
+    t = _as_curve(target, "target")
+    flat, offsets = _pack(candidates)
+    n_c = offsets.shape[0] - 1
+    status, tx, ty, fx, fy = _prepare(t, flat)
+    _raise_status(status, "candidates")
+    out = np.empty((n_c, 3))
+    if n_c:
+        _align_batch(tx, ty, fx, fy, offsets, _closed_flags(closed, flat, offsets), out)
+    return out[:, 0].copy(), out[:, 1].astype(np.int64), out[:, 2] > 0.5

@@ -25,6 +25,7 @@ import numpy as np
 from engine.options import check_alpha
 
 __all__ = [
+    "extra_metrics",
     "Smoothness",
     "SmoothnessBatch",
     "dimensionless_jerk",
@@ -254,3 +255,24 @@ def transmission_angle(poses) -> float:
     if np.any((cross == 0.0) & (dot == 0.0)):
         raise ValueError("a coupler or follower link has zero length; angle undefined")
     return float(np.degrees(np.arctan2(cross, dot)).min())
+
+
+def extra_metrics(traj, poses, mech_type: str, steps: int):
+    """(speed_metric, sparc, transmission angle in degrees) of a candidate's coupler path
+    traj (T, 2) and poses (T, n, 2) at `steps` poses per revolution; None where undefined
+    (the transmission angle is defined for RRRR only)."""
+    try:
+        sm = speed_metric(traj)
+    except ValueError:
+        sm = None
+    try:
+        sp = sparc(speed_profile(traj), fs=float(steps))[0]
+    except (ValueError, IndexError):
+        sp = None
+    ta = None
+    if mech_type == "RRRR":
+        try:
+            ta = transmission_angle(poses)
+        except ValueError:
+            ta = None
+    return sm, sp, ta

@@ -6,7 +6,7 @@ the same similarity of the old path, pose for pose. So a candidate's placement, 
 and size can be fitted to the target without simulating again:
 
 1. Order: plain mode uses the trajectory as it is; invariant mode first takes the start shift
-   and direction of the invariant DTW (`engine.metrics.dtw.dtw_align`) and works on the candidate
+   and direction of the invariant DTW (`engine.metrics.dtw.dtw_align_batch`) and works on the candidate
    reordered that way.
 2. Iterate (in the target's normalized frame, as DTW measures): the warping path between
    target and candidate (`engine.dtw_path.path_kernel`), then the closed-form least-squares
@@ -36,7 +36,7 @@ from numba import njit, prange
 
 from engine.kinematics.simulation import simulate_batch
 from engine.kinematics.topologies import get_topology
-from engine.metrics.dtw import dtw_align, dtw_batch
+from engine.metrics.dtw import dtw_align_batch, dtw_batch
 from engine.metrics.dtw_path import band_kernel, normalized_pair, path_kernel
 
 __all__ = ["Alignment", "align", "align_batch", "fit_similarity", "similarity_kernel"]
@@ -189,15 +189,19 @@ def fit_similarity(target_points, candidate_points) -> tuple[complex, np.ndarray
     return complex(out[0], out[1]), out[2:].copy()
 
 
-def _order(trajectory, target, invariant: bool, closed: bool) -> np.ndarray:
-    """(T,) pose indices of the candidate order the fit works on (module doc, step 1)."""
-    idx = np.arange(trajectory.shape[0])
+def _raw_and_orders(trajectories, target, invariant: bool, closed) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(DTW (R,) of each row as it is, (T,) pose indices of the order its fit works on (module
+    doc, step 1)): the invariant DTW's start shift and direction, or the poses' own order;
+    one parallel DTW call."""
     if not invariant:
-        return idx
-    _, shift, rev = dtw_align(target, trajectory, closed=closed)
-    if rev:
-        idx = idx[::-1]
-    return np.roll(idx, -shift)
+        raw = dtw_batch(target, list(trajectories))
+        return raw, [np.arange(tr.shape[0]) for tr in trajectories]
+    raw, shifts, reverse = dtw_align_batch(target, list(trajectories), closed=np.array(closed))
+    out = []
+    for tr, shift, rev in zip(trajectories, shifts, reverse):
+        idx = np.arange(tr.shape[0])
+        out.append(np.roll(idx[::-1] if rev else idx, -int(shift)))
+    return raw, out
 
 
 def _mirrors(mech_types, joints, lengths, steps):
@@ -237,9 +241,9 @@ def _check_inputs(mech_types, joints, trajectories, closed):
     return js, ts, [bool(c) for c in closed]
 
 
-def _fit_rows(target, trajs, closed, invariant, max_iter, tol):
-    """(z (R,) complex, tau (R, 2), fits (R,)) user-unit similarities of candidate rows."""
-    orders = [_order(tr, target, invariant, cl) for tr, cl in zip(trajs, closed)]
+def _fit_rows(target, trajs, orders, max_iter, tol):
+    """(z (R,) complex, tau (R, 2), fits (R,)) user-unit similarities of candidate rows, each
+    fitted on its poses in `orders`."""
     tn, _, mean, rms = normalized_pair(target, trajs[0])
     flat = np.concatenate([tr[o] for tr, o in zip(trajs, orders)])
     offsets = np.zeros(len(trajs) + 1, dtype=np.int64)
@@ -274,7 +278,7 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
     js, ts, cl = _check_inputs(types, joints, trajectories, closed)
     if not types:
         return ()
-    raw = dtw_batch(target, ts, invariant=invariant, closed=np.array(cl))
+    raw, orders = _raw_and_orders(ts, target, invariant, cl)
     rows = list(range(len(types)))  # candidate index of each fitted row
     fj, ft, fc, flip = list(js), list(ts), list(cl), [False] * len(types)
     if mirror:
@@ -284,7 +288,9 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
             ft.append(mt)
             fc.append(mc)
             flip.append(True)
-    z, tau, fits = _fit_rows(target, ft, fc, invariant, max_iter, tol)
+    if mirror and len(ft) > len(types):
+        orders = orders + _raw_and_orders(ft[len(types):], target, invariant, fc[len(types):])[1]
+    z, tau, fits = _fit_rows(target, ft, orders, max_iter, tol)
     moved = [_similar(tr, z[k], tau[k]) for k, tr in enumerate(ft)]
     after = dtw_batch(target, moved, invariant=invariant, closed=np.array(fc))
     best = {}  # candidate -> row whose aligned DTW is lowest and below the candidate's own

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -30,12 +29,12 @@ from engine.options import check_alpha
 from engine.synthesis.sampling import PARAM_NAMES
 from engine.synthesis.selection import Weights, pareto_mask, scores, select, weights_for
 
-__all__ = ["CSV_COLUMNS", "Candidate", "Pool", "read_only", "resolve_weights"]
+__all__ = ["CSV_COLUMNS", "PART_FIELDS", "Candidate", "Pool", "read_only", "resolve_weights"]
 
 CSV_COLUMNS = (
-    ("id", "strategy") + PARAM_NAMES + ("type", "dsl")
+    ("id", "strategy", "generator", "parent") + PARAM_NAMES + ("type", "dsl")
     + tuple(f"{a}{k}" for k in range(MAX_JOINTS) for a in "xy")
-    + ("closed", "dtw", "l_smooth", "cv_s", "j_hat", "speed_metric", "sparc",
+    + ("closed", "dtw_raw", "dtw", "l_smooth", "cv_s", "j_hat", "speed_metric", "sparc",
        "transmission_angle", "score", "pareto", "selected")
 )
 """Columns of `Pool.csv_rows`, in order (documented in the README)."""
@@ -45,19 +44,31 @@ CSV_COLUMNS = (
 class Candidate:
     """One scored candidate of a pool.
 
-    id: the index of its grid point in the strategy's grid (stable under `Pool.reweight`;
-    `engine.synthesis.sampling.grid(pool.strategy)[id]` is its query). strategy, params: the grid
-    point's strategy name and parameters. mechanism: the decoded mechanism, user units (affine
-    rows already mapped back by the inverse transform). trajectory: (T, 2) read-only, the
-    simulated coupler path, user units, one pose per equal crank step (T = the poses reached,
-    ordered by crank angle). closed: the crank turned a full revolution.
-    dtw: DTW to the pool's target (target-RMS units, `Pool.dtw_mode`). cv_s, j_hat: Eqs. 1-3;
-    l_smooth: Eq. 4 at `Pool.alpha`. speed_metric: mean / peak speed. sparc: SPARC of the
-    speed profile s_t / s_bar sampled at fs = steps per crank revolution (the time unit is one
-    revolution, so the 10 Hz cut-off keeps the first 10 harmonics of the crank rate); None
-    where undefined. transmission_angle: minimum transmission angle in degrees (RRRR only,
-    else None). score: the normalized composite score S; pareto: on the raw Pareto front;
+    id: stable under `Pool.reweight`; for a generated candidate, member * G + g, where g is
+    its grid point's index in the strategy's grid (`engine.synthesis.sampling.grid`), G the
+    grid's size and member the index of its generator in `Pool.generators`; a refined
+    candidate takes the next id after every other (>= `Pool.grid_size`).
+    strategy: the grid point's strategy, or 'refined'.
+    params: the grid point's parameters (a refined candidate keeps its parent's).
+    mechanism: the mechanism, user units (aligned when the pool is aligned).
+    trajectory: (T, 2) read-only, the simulated coupler path of `mechanism`, user units, one
+    pose per equal crank step (T = the poses reached, ordered by crank angle).
+    closed: the crank turned a full revolution.
+    dtw: DTW to the pool's target (target-RMS units, `Pool.dtw_mode`).
+    cv_s, j_hat: Eqs. 1-3.
+    speed_metric: mean / peak speed.
+    sparc: SPARC of the speed profile s_t / s_bar sampled at fs = steps per crank revolution
+    (the time unit is one revolution, so the 10 Hz cut-off keeps the first 10 harmonics of the
+    crank rate); None where undefined.
+    transmission_angle: minimum transmission angle in degrees (RRRR only, else None).
+    l_smooth: Eq. 4 at `Pool.alpha`.
+    score: the normalized composite score S.
+    pareto: on the raw Pareto front.
     selected: the pool's selection.
+    generator: the mechanism generator that proposed it ('model', 'retrieval', ...).
+    dtw_raw: the DTW of the generator's own placement, before alignment (equal to dtw in a
+    pool that is not aligned; a refined candidate keeps its parent's).
+    parent: the id of the candidate a refined one started from (None otherwise).
     """
 
     id: int
@@ -76,6 +87,9 @@ class Candidate:
     score: float
     pareto: bool
     selected: bool
+    generator: str = "model"
+    dtw_raw: float | None = None
+    parent: int | None = None
 
     @property
     def mech_type(self) -> str:
@@ -92,10 +106,11 @@ class Candidate:
     def to_dict(self) -> dict:
         """JSON-ready dict: the keys of the CLI's JSON output (module `tui.cli`)."""
         return {
-            "id": self.id, "strategy": self.strategy, "params": dict(self.params),
+            "id": self.id, "strategy": self.strategy, "generator": self.generator,
+            "parent": self.parent, "params": dict(self.params),
             "type": self.mech_type, "joints": self.joints.tolist(), "dsl": self.dsl,
             "closed": self.closed, "trajectory": self.trajectory.tolist(),
-            "dtw": self.dtw, "l_smooth": self.l_smooth, "cv_s": self.cv_s, "j_hat": self.j_hat,
+            "dtw_raw": self.dtw_raw, "dtw": self.dtw, "l_smooth": self.l_smooth, "cv_s": self.cv_s, "j_hat": self.j_hat,
             "speed_metric": self.speed_metric, "sparc": self.sparc,
             "transmission_angle": self.transmission_angle,
             "score": self.score, "pareto": self.pareto, "selected": self.selected,
@@ -104,18 +119,24 @@ class Candidate:
     def csv_row(self) -> dict:
         """One CSV row (CSV_COLUMNS -> str); blank where a value does not apply."""
         row = {c: "" for c in CSV_COLUMNS}
-        row.update(id=str(self.id), strategy=self.strategy, type=self.mech_type, dsl=self.dsl,
+        row.update(id=str(self.id), strategy=self.strategy, generator=self.generator,
+                   parent="" if self.parent is None else str(self.parent), type=self.mech_type, dsl=self.dsl,
                    closed=str(int(self.closed)), pareto=str(int(self.pareto)),
                    selected=str(int(self.selected)))
         for k, v in self.params.items():
             row[k] = repr(float(v))
         for k, (x, y) in enumerate(self.joints):
             row[f"x{k}"], row[f"y{k}"] = repr(float(x)), repr(float(y))
-        for k in ("dtw", "l_smooth", "cv_s", "j_hat", "speed_metric", "sparc",
+        for k in ("dtw_raw", "dtw", "l_smooth", "cv_s", "j_hat", "speed_metric", "sparc",
                   "transmission_angle", "score"):
             v = getattr(self, k)
             row[k] = "" if v is None else repr(float(v))
         return row
+
+
+PART_FIELDS = tuple(f.name for f in dataclasses.fields(Candidate)
+                    if f.name not in ("l_smooth", "score", "pareto", "selected"))
+"""A candidate's fields before scoring: what `Pool.build` and `Pool.extended` take."""
 
 
 def resolve_weights(preset: str | None = None, weights: float | Weights | None = None) -> Weights:
@@ -147,13 +168,22 @@ class Pool:
     """A scored candidate pool (Algorithm 1) and its selection.
 
     target: (200, 2) read-only DTW target (the curve's K = 64 B-spline fit, user units).
-    candidates: the surviving candidates in grid order (ids ascending). selected_index: the
-    selected candidate's index in `candidates` (None for an empty pool). weights, alpha: what
-    the scores use. dtw_mode: 'plain' or 'invariant' (which DTW `dtw` is). dropped: reason ->
-    count of grid points that produced no candidate (len(candidates) + sum(dropped.values())
-    == grid_size). timings: stage -> seconds. strategy, grid_size, seed, steps (poses per crank
-    revolution), target_closed. refinement: None, or the report of `refine=True` (its own
-    weights and alpha recorded; `reweight` keeps it as it is).
+    candidates: the surviving candidates, ids ascending (generated ones in grid order, then the
+    refined ones in the order they were made).
+    selected_index: the selected candidate's index in `candidates` (None for an empty pool).
+    weights, alpha: what the scores use.
+    dtw_mode: 'plain' or 'invariant' (which DTW `dtw` is).
+    dropped: reason -> count of decoded rows that produced no candidate (generated candidates
+    + sum(dropped.values()) == grid_size).
+    timings: stage -> seconds.
+    strategy: the sampling strategy.
+    grid_size: rows decoded: the strategy grid's size times len(generators).
+    seed: the sampling seed.
+    steps: poses per crank revolution.
+    target_closed: whether the target curve is closed.
+    generators: the mechanism generators that decoded the grid, in member order.
+    aligned: every generated candidate was aligned to the target (`dtw_raw` is then the DTW
+    before alignment).
     """
 
     target: np.ndarray = field(repr=False)
@@ -169,7 +199,8 @@ class Pool:
     seed: int | None = 0
     steps: int = 360
     target_closed: bool = False
-    refinement: Mapping | None = None
+    generators: tuple[str, ...] = ("model",)
+    aligned: bool = False
     _dtw: np.ndarray = field(default=None, repr=False)
     _cv_s: np.ndarray = field(default=None, repr=False)
     _j_hat: np.ndarray = field(default=None, repr=False)
@@ -197,6 +228,26 @@ class Pool:
                       for i, p in enumerate(parts))
         return cls(candidates=cands, selected_index=sel, weights=weights, alpha=alpha,
                    _dtw=d, _cv_s=cv, _j_hat=jh, **kw)
+
+    def parts(self) -> list[dict]:
+        """Each candidate's fields before scoring (dicts of `PART_FIELDS`)."""
+        return [{f: getattr(c, f) for f in PART_FIELDS} for c in self.candidates]
+
+    def rebuilt(self, parts: list[dict], **changes) -> Pool:
+        """A pool of these candidates (dicts of `PART_FIELDS`) with this pool's settings (and
+        `changes` to them, e.g. aligned=True), scored and selected at its weights and alpha."""
+        kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+              if f.name not in ("candidates", "selected_index", "weights", "alpha", "_dtw", "_cv_s", "_j_hat")}
+        return Pool.build(list(parts), self.weights, self.alpha, **{**kw, **changes})
+
+    def extended(self, parts: list[dict]) -> Pool:
+        """This pool with more candidates (dicts of `PART_FIELDS`), scored and selected again
+        over all of them at the pool's weights and alpha."""
+        return self.rebuilt(self.parts() + list(parts))
+
+    def next_id(self) -> int:
+        """The id a new (refined) candidate takes."""
+        return max([self.grid_size - 1, *(c.id for c in self.candidates)]) + 1
 
     # ---- views ---------------------------------------------------------------------------
 
@@ -260,10 +311,9 @@ class Pool:
             "selected_index": sel, "candidates": [c.to_dict() for c in cands],
             "strategy": self.strategy, "grid_size": self.grid_size, "seed": self.seed,
             "steps": self.steps, "target_closed": self.target_closed,
+            "generators": list(self.generators), "aligned": self.aligned,
             "dropped": dict(self.dropped), "timings": dict(self.timings),
         }
-        if self.refinement is not None:
-            out["refinement"] = _jsonable(self.refinement)
         return out
 
     def csv_rows(self, selected_only: bool = False) -> list[dict]:
@@ -279,24 +329,3 @@ class Pool:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
         w.writeheader()
         w.writerows(self.csv_rows(selected_only))
-
-
-def _jsonable(v):
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Mechanism):
-        return {"type": v.mech_type, "joints": v.joints.tolist(), "dsl": format_dsl(v)}
-    if isinstance(v, Weights):
-        return {"w_c": v.w_c, "w_s": v.w_s}
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v

@@ -25,7 +25,6 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ from engine.metrics.dtw import dtw as dtw_value
 from engine.metrics.dtw import dtw_align
 from engine.metrics.dtw_path import dtw_path, normalized_pair
 from engine.metrics.smoothness import smoothness
+from engine.runtime import one_blas_thread
 
 __all__ = ["Refinement", "refine", "refine_top"]
 
@@ -203,21 +203,10 @@ def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.nd
         res = simulate_rows(rows)
         return ((res[1:] - res[0]) / h).T
 
-    with _one_blas_thread():
+    with one_blas_thread():
         sol = least_squares(fun, state.joints.ravel(), jac=jac, method="trf", x_scale=size,
                             max_nfev=max_nfev)
     return sol.x.reshape(shape)
-
-
-def _one_blas_thread():
-    """A context running BLAS on one thread (threadpoolctl, when installed): least_squares'
-    SVD of a (~1000, 2n) Jacobian is a small problem, and on a busy machine OpenBLAS's threads
-    waiting for each other made each one take a hundred times as long."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _turns_as_before(new: _State, start: _State, max_step_ratio: float) -> bool:

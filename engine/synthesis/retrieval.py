@@ -216,6 +216,8 @@ class RetrievalGenerator:
     (N,) int64, tokens (N, 19) int64, joints (N, 8, 2) float32 canonical, crank (N, 2)
     float64 crank vectors."""
 
+    name = "retrieval"
+
     def __init__(self, arrays: dict[str, np.ndarray], record: dict | None = None):
         self.ctrl = np.ascontiguousarray(arrays["ctrl"], np.float32).reshape(len(arrays["ctrl"]), -1)
         self.closed = np.asarray(arrays["closed"], bool)

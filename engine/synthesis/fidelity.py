@@ -1,0 +1,150 @@
+"""Fidelity moves on a pool: every candidate aligned to the target, the best ones refined.
+
+Neither changes what the selection framework is: both produce better mechanisms of the same
+types, and the pool is then scored, normalized and selected exactly as before (the paper's
+Algorithm 1, `engine.synthesis.selection`).
+
+- `align_parts`: the similarity transform (scale, rotation, translation) of each candidate's
+  whole mechanism that best fits its coupler path to the target (`engine.synthesis.alignment`);
+  a candidate keeps its generator's placement when no transform lowers its DTW. CV_s, J_hat,
+  L_smooth and the transmission angle are invariant under it: only DTW changes. `dtw_raw`
+  records the DTW before.
+- `refine_pool`: least-squares refinement (`engine.synthesis.refinement.refine`) of the top k
+  candidates by the pool's current score, distinct mechanisms whose refinement the pool does
+  not hold yet, for the pool's own weights; each result becomes a candidate (strategy
+  'refined', `parent` the id it started from) and the pool is selected again over all.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from engine.kinematics.mechanism import Mechanism, MechanismError
+from engine.kinematics.simulation import simulate, simulate_batch
+from engine.metrics.dtw import dtw_batch
+from engine.metrics.smoothness import extra_metrics
+from engine.synthesis.alignment import align_batch
+from engine.synthesis.pool import Candidate, Pool, read_only
+from engine.synthesis.refinement import Refinement, refine
+
+__all__ = ["DEFAULT_REFINE", "align_parts", "refine_candidate", "refine_pool", "refine_order"]
+
+DEFAULT_REFINE = 3
+"""Candidates the product refines after each pool (`smoothsynth select`, the TUI)."""
+
+
+def align_parts(parts: list[dict], target: np.ndarray, *, invariant: bool, steps: int,
+                mirror: bool = False) -> list[dict]:
+    """The candidates' fields (`Pool.build`'s parts) with each mechanism aligned to the
+    (n, 2) target: new mechanism, trajectory, closed and dtw; dtw_raw the DTW before.
+
+    The aligned mechanisms are simulated again (one batch per type) and their trajectories
+    and DTWs are those of the new simulation; a candidate whose new motion reaches another
+    number of poses, or whose DTW would not fall, keeps its generator's placement."""
+    if not parts:
+        return []
+    aligned = align_batch([p["mechanism"].mech_type for p in parts],
+                          [p["mechanism"].joints for p in parts],
+                          [p["trajectory"] for p in parts], [p["closed"] for p in parts], target,
+                          invariant=invariant, steps=steps, mirror=mirror)
+    moved = [k for k, a in enumerate(aligned) if a.iterations > 0 or a.mirrored]
+    motions = _simulate_moved(parts, aligned, moved, steps)
+    ok = [k for k in moved if motions[k][0].shape[0] == parts[k]["trajectory"].shape[0]]
+    new_dtw = dtw_batch(target, [motions[k][0] for k in ok], invariant=invariant,
+                        closed=np.array([motions[k][1] for k in ok], dtype=bool)) if ok else []
+    out = [{**p, "dtw_raw": float(p["dtw"])} for p in parts]
+    for k, d in zip(ok, new_dtw):
+        if d < parts[k]["dtw"]:
+            traj, closed = motions[k]
+            out[k].update(mechanism=Mechanism(parts[k]["mechanism"].mech_type, np.array(aligned[k].joints)),
+                          trajectory=read_only(traj), closed=closed, dtw=float(d))
+    return out
+
+
+def _simulate_moved(parts, aligned, moved, steps) -> dict[int, tuple[np.ndarray, bool]]:
+    """{part index: (coupler path (T, 2), closed)} of the moved mechanisms, simulated again."""
+    by_type: dict[str, list[int]] = {}
+    for k in moved:
+        by_type.setdefault(parts[k]["mechanism"].mech_type, []).append(k)
+    out = {}
+    for t, rows in by_type.items():
+        b = simulate_batch(t, np.stack([aligned[k].joints for k in rows]), steps, check=False)
+        for n, k in enumerate(rows):
+            nv = int(b.n_valid[n])
+            out[k] = (b.coupler[n, :nv].copy(), bool(b.closed[n]))
+    return out
+
+
+def refine_order(pool: Pool) -> list[int]:
+    """Indices of the pool's candidates in the order `refine_pool` takes them: by score
+    (then DTW), skipping refined ones, those already refined, and repeated mechanisms."""
+    refined = {c.parent for c in pool.candidates if c.parent is not None}
+    seen, order = set(), []
+    score = np.array([c.score for c in pool.candidates])
+    for i in np.lexsort((pool.dtw, score)):
+        c = pool.candidates[int(i)]
+        key = (c.mech_type, np.round(c.joints, 9).tobytes())
+        if c.strategy == "refined" or c.id in refined or key in seen:
+            continue
+        seen.add(key)
+        order.append(int(i))
+    return order
+
+
+def _ranges(pool: Pool) -> tuple[tuple[float, float], tuple[float, float]]:
+    loss = np.array([c.l_smooth for c in pool.candidates])
+    return ((float(pool.dtw.min()), float(np.ptp(pool.dtw))), (float(loss.min()), float(np.ptp(loss))))
+
+
+def _refined_part(pool: Pool, parent: Candidate, r: Refinement, cid: int) -> dict:
+    """A refined mechanism as a candidate's fields (its parent's grid point and generator)."""
+    poses = simulate(r.mech_type, r.joints, steps=pool.steps).poses
+    sm, sp, ta = extra_metrics(r.trajectory, poses, r.mech_type, pool.steps)
+    return {"id": cid, "strategy": "refined", "params": parent.params,
+            "mechanism": Mechanism(r.mech_type, np.array(r.joints)), "trajectory": r.trajectory,
+            "closed": r.closed, "dtw": r.dtw, "cv_s": r.cv_s, "j_hat": r.j_hat,
+            "speed_metric": sm, "sparc": sp, "transmission_angle": ta,
+            "generator": parent.generator, "dtw_raw": parent.dtw_raw, "parent": parent.id}
+
+
+def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
+    """Refine pool.candidates[index] for the pool's weights: (the pool with the refined
+    candidate added and selected again, the new candidate), or (pool, None) when refinement
+    does not lower its score or the mechanism cannot be refined."""
+    parent = pool.candidates[index]
+    dtw_range, loss_range = _ranges(pool)
+    try:
+        r = refine(parent.mech_type, parent.joints, pool.target, invariant=pool.dtw_mode == "invariant",
+                   steps=pool.steps, alpha=pool.alpha, w_c=pool.weights.w_c, w_s=pool.weights.w_s,
+                   dtw_range=dtw_range, loss_range=loss_range)
+    except MechanismError:
+        return pool, None
+    if not (r.improved and math.isfinite(r.dtw) and math.isfinite(r.l_smooth)):
+        return pool, None
+    cid = pool.next_id()
+    new = pool.extended([_refined_part(pool, parent, r, cid)])
+    return new, next(c for c in new.candidates if c.id == cid)
+
+
+def refine_pool(pool: Pool, k: int = DEFAULT_REFINE,
+                on_candidate: Callable[[Pool, Candidate | None, int], object] | None = None,
+                cancelled: Callable[[], bool] | None = None) -> Pool:
+    """The pool with its top k candidates refined (module doc). on_candidate(pool, new
+    candidate or None, done) is called after each refinement (for progress); cancelled() is
+    asked before each and stops the work (the pool so far is returned)."""
+    if isinstance(k, bool) or int(k) != k or k < 0:
+        raise ValueError(f"refine must be an integer >= 0, got {k!r}")
+    if not len(pool) or not k:
+        return pool
+    starts = [pool.candidates[i].id for i in refine_order(pool)[: int(k)]]
+    for done, cid in enumerate(starts, 1):
+        if cancelled is not None and cancelled():
+            break
+        index = next(i for i, c in enumerate(pool.candidates) if c.id == cid)
+        pool, new = refine_candidate(pool, index)
+        if on_candidate is not None:
+            on_candidate(pool, new, done)
+    return pool
