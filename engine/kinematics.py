@@ -11,6 +11,10 @@ those of `shared/reference/README.md`:
 - a joint on a link with two joints already known is placed rigidly (never mirrored);
 - a block of joints with no dyad order is solved by Newton's method on its link lengths,
   started from the extrapolated positions;
+- the RRRP slider pin is the point of its line, at its distance from joint 1, nearest the
+  extrapolation; it locks when its unsigned distance from joint 2 leaves RRRP_MIN .. RRRP_MAX
+  times |joint 3 - joint 2| (it may pass joint 2 and go on along the line); the RRPR coupler
+  locks when it has slid more than RRPR_TRAVEL |joint 3 - joint 2| through its block either way;
 - when the crank cannot turn further, the run stops; the crank then runs the other way from
   the initial pose until it locks again (at most `steps` poses in all), and the poses are
   ordered by crank angle.
@@ -25,7 +29,7 @@ from engine.topologies import OP_BLOCK, OP_CRANK, OP_DYAD, OP_RIGID, OP_SLIDE, O
 
 # parameter columns per op (float64 rows of 6)
 _NEWTON_ITERS = 40
-RRRP_MIN, RRRP_MAX = 0.01, 0.99  # slider travel, fraction of |j3 - j2|
+RRRP_MIN, RRRP_MAX = 0.01, 0.99  # slider's unsigned distance from j2, fraction of |j3 - j2|
 RRPR_TRAVEL = 0.48  # coupler travel through the block, fraction of |j3 - j2|
 N_PARAMS = (2, 2, 2, 0, 4, 5)  # op_params columns each opcode uses (OP_CRANK .. OP_SLOT)
 # a fused kernel's field map starts [n_fields, ALIVE, REACHED, NMAX, G0, BL0, SCALE], then per
@@ -339,12 +343,14 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
                 pos[t, 0, l] = x1 if first else x2
                 pos[t, 1, l] = y1 if first else y2
-            for l in range(L):  # the circle meets the line, and the slider stays in its slot
+            for l in range(L):  # the circle meets the line, and the slider stays in its slot:
+                # its distance from joint a is unsigned (it may pass joint a and go on)
                 rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
                 wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
                 perp = ux * wy - uy * wx
-                frac = ((pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy) / el
-                ok[l] = ok[l] & (rad * rad >= perp * perp) & (frac >= RRRP_MIN) & (frac <= RRRP_MAX)
+                along = (pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy
+                dist = abs(along) / el
+                ok[l] = ok[l] & (rad * rad >= perp * perp) & (dist >= RRRP_MIN) & (dist <= RRRP_MAX)
         elif op == OP_SLOT:
             for l in range(L):
                 h, el = params[i, 0, l], params[i, 2, l]

@@ -110,9 +110,10 @@ def _op_lines(i: int, op: list[int]) -> list[str]:
                 f"ax, ay = x{a} + f1 * {p[1]}, y{a} + f1 * {p[2]}",
                 f"bx, by = x{a} + f2 * {p[1]}, y{a} + f2 * {p[2]}",
                 *pick,
-                f"frac = ((x{t} - x{a}) * {p[1]} + (y{t} - y{a}) * {p[2]}) / {p[3]}",
-                f"ok = ok & ({p[0]} * {p[0]} >= perp * perp) & (frac >= RRRP_MIN) "
-                "& (frac <= RRRP_MAX)"]
+                f"along = (x{t} - x{a}) * {p[1]} + (y{t} - y{a}) * {p[2]}",
+                f"dist = abs(along) / {p[3]}",
+                f"ok = ok & ({p[0]} * {p[0]} >= perp * perp) & (dist >= RRRP_MIN) "
+                "& (dist <= RRRP_MAX)"]
     if kind == OP_SLOT:
         return [f"dx, dy = x{a} - x1, y{a} - y1",
                 "d = np.sqrt(dx * dx + dy * dy)",

@@ -293,8 +293,9 @@ def _run_RRRP(st, n_lanes, cos_t, sin_t, direction, top, out, row0, col0, full):
             first = (ax - gx) ** 2 + (ay - gy) ** 2 <= (bx - gx) ** 2 + (by - gy) ** 2
             x5 = ax if first else bx
             y5 = ay if first else by
-            frac = ((x5 - x2) * p1_1 + (y5 - y2) * p1_2) / p1_3
-            ok = ok & (p1_0 * p1_0 >= perp * perp) & (frac >= RRRP_MIN) & (frac <= RRRP_MAX)
+            along = (x5 - x2) * p1_1 + (y5 - y2) * p1_2
+            dist = abs(along) / p1_3
+            ok = ok & (p1_0 * p1_0 >= perp * perp) & (dist >= RRRP_MIN) & (dist <= RRRP_MAX)
             ex, ey = x5 - x1, y5 - y1
             inv = 1.0 / np.sqrt(ex * ex + ey * ey)
             ux, uy = ex * inv, ey * inv

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -52,6 +54,26 @@ def test_fused_equals_generic(ref, name):
     # the sample exercises both runs: full turns, and motions that lock both ways
     assert a.closed.any() and (~a.closed & (a.n_backward > 0)).any()
     assert (a.n_valid == 0).sum() >= 2
+
+
+def test_fused_equals_generic_rrrp_passing_joint_2():
+    """The six RRRP mechanisms whose slider passes joint 2 before they lock, and perturbed
+    copies of them."""
+    with np.load(Path(__file__).with_name("data") / "rrrp_locking_extra.npz") as data:
+        base = data["joints"]
+    rng = np.random.default_rng(11)
+    size = np.abs(base - base[:, :1]).max()
+    perturbed = np.repeat(base, 20, axis=0)
+    perturbed = perturbed + rng.normal(0.0, 0.02 * size, perturbed.shape)
+    joints = np.concatenate([base, perturbed])
+    for coupler_only in (False, True):
+        a = simulate_batch("RRRP", joints, coupler_only=coupler_only, fused=False)
+        b = simulate_batch("RRRP", joints, coupler_only=coupler_only, fused=True)
+        np.testing.assert_array_equal(a.poses, b.poses)
+        np.testing.assert_array_equal(a.n_valid, b.n_valid)
+        np.testing.assert_array_equal(a.n_backward, b.n_backward)
+        np.testing.assert_array_equal(a.closed, b.closed)
+    np.testing.assert_array_equal(a.n_valid[:6], [41, 28, 22, 76, 26, 56])
 
 
 @pytest.mark.parametrize("name", ["Watt1T2A2", "Steph3T2A2"])

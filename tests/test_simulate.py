@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from engine.mechanism import MechanismError
 from engine.simulation import simulate, simulate_batch
 from engine.topologies import get_topology
 
+RRRP_LOCKING = Path(__file__).with_name("data") / "rrrp_locking_extra.npz"
 ITERATIVE = {"Steph2T1A1", "Steph2T1A2", "Steph2T2A1", "Steph2T2A2", "Steph3T1A2", "Steph3T2A2"}
 SLIDERS = {"RRRP", "RRPR"}
 
@@ -60,6 +63,42 @@ def test_matches_reference(ref, i):
     assert len(common) >= len(expected) - 2
     err = np.max(np.abs(motion.poses[iu] - expected[ir]))
     assert err <= tol * size, f"{t}: max error {err:.3g} > {tol} x size {size:.3g}"
+
+
+@pytest.fixture(scope="module")
+def rrrp_locking():
+    """Six RRRP mechanisms whose slider passes joint 2 before they lock (tests/data)."""
+    with np.load(RRRP_LOCKING) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _slider_fraction(poses, joints):
+    """(n,) signed position of the RRRP slider pin along joint 2 -> joint 3, as a fraction of
+    |joint 3 - joint 2|: the pin (at first midway between joints 2 and 3) moves rigidly with
+    joints 1 and 4."""
+    pin0 = 0.5 * (joints[2] + joints[3])
+    e0, r0 = joints[4] - joints[1], pin0 - joints[1]
+    along, across = np.dot(r0, e0) / np.dot(e0, e0), _cross(e0, r0) / np.dot(e0, e0)
+    e = poses[:, 4] - poses[:, 1]
+    pin = poses[:, 1] + along * e + across * np.stack([-e[:, 1], e[:, 0]], axis=-1)
+    slot = joints[3] - joints[2]
+    return (pin - joints[2]) @ slot / np.dot(slot, slot)
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_rrrp_locking_matches_exact_reference(rrrp_locking, i):
+    joints = rrrp_locking["joints"][i]
+    expected = rrrp_locking["poses"][i][: rrrp_locking["n_steps"][i]]
+    motion = engine.simulate("RRRP", joints)
+    assert not motion.closed and not rrrp_locking["closed"][i]
+    assert motion.n_valid == len(expected)
+    size = float(np.hypot(*(joints.max(0) - joints.min(0))))
+    err = np.max(np.abs(motion.poses - expected))
+    assert err <= 5e-3 * size, f"max error {err:.3g} > 5e-3 x size {size:.3g}"
+    # the case the set is for: the pin passes joint 2; its unsigned distance stays in the slot
+    frac = _slider_fraction(motion.poses, joints)
+    assert frac.min() < 0.0 < frac.max()
+    assert np.all((np.abs(frac) >= 0.01 - 1e-9) & (np.abs(frac) <= 0.99 + 1e-9))
 
 
 @pytest.mark.parametrize("i", range(0, 139, 3))
