@@ -26,7 +26,7 @@ from engine.model.make_valset import KEYS, N_VALSET, PATH, digest, load
 from engine.simulation import simulate_batch
 from engine.topologies import TYPES, get_topology
 
-VALSET_SHA256 = "621012ab1d55bec0a453ac9f7e5ab1a23fedbc1d1e7dd063fcd5ae2fb5ad4b49"
+VALSET_SHA256 = "2b565f13bdb0c5216177757890650b72e86ce806c825d1bb12311b50820e48c1"
 HALF_BIN = 0.5 * tokens.WIDTH
 
 
