@@ -73,7 +73,7 @@ from engine.model import tokens as tk
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval"]
 
-VERSION = 1
+VERSION = 2  # raised whenever the entries change (simulator, sampler): stale caches rebuild
 SEED = 20260404  # the database's seed (training runs default to seed 0, the valset 20260101)
 KEY = 2  # spawn-key space of the database's chunks (training 0, validation 1)
 DEFAULT_N = 200_000
