@@ -82,6 +82,11 @@ class SmoothSynthApp(Dialogs, App):
         Binding("o", "open", "open", id="open"),
         Binding("e", "export", "export", id="export"),
         Binding("r", "refine", "refine", id="refine"),
+        # the mechanism view (tui.widgets.mechanism_view)
+        Binding("m", "mechanism", "mechanism view", id="mechanism"),
+        Binding("p", "play", "play/pause", id="play"),
+        Binding("comma", "frame(-1)", "frame back", key_display=",", id="frame_back"),
+        Binding("full_stop", "frame(1)", "frame on", key_display=".", id="frame_on"),
         Binding("escape", "cancel", "cancel", id="cancel"),
         Binding("question_mark", "help", "help", key_display="?", id="help"),
         Binding("q", "quit", "quit", id="quit"),
@@ -379,6 +384,15 @@ class SmoothSynthApp(Dialogs, App):
             return
         self.user_pick = self.highlighted
         self.reselect()
+
+    def action_mechanism(self) -> None:
+        self.main.toggle_mechanism()
+
+    def action_play(self) -> None:
+        self.main.mechanism.toggle_play()
+
+    def action_frame(self, delta: int) -> None:
+        self.main.mechanism.step(delta)
 
     def action_cancel(self) -> None:
         if not self.running:

@@ -12,6 +12,7 @@ from textual.containers import VerticalScroll
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Static
 
+from tui.widgets.mechanism_view import LEGEND as MECHANISM_LEGEND
 from tui.widgets.path_view import LEGEND
 
 EXTRA = (
@@ -26,6 +27,9 @@ NOTES = (
     "Pareto plot: o affine, + crank, x dense, line = front, * selected, @ highlighted.",
     "Path view: the target (line) and the highlighted path, points by speed:",
     "  " + LEGEND,
+    "Mechanism view (m, in the place of the path view): the highlighted candidate's linkage",
+    "animated through its motion (p play/pause, , and . one frame; an open one swings):",
+    "  " + MECHANISM_LEGEND,
     "Preset, w_c and alpha re-select from the cached pool at once; strategy, generator and",
     "curve changes run the engine in the background (escape cancels).",
 )

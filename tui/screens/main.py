@@ -13,6 +13,8 @@ from textual.screen import Screen
 from textual.widgets import Footer, Label, LoadingIndicator, Static
 
 from tui.widgets.candidate_table import CandidateTable
+from tui.widgets.mechanism_view import LEGEND as MECHANISM_LEGEND
+from tui.widgets.mechanism_view import MechanismView
 from tui.widgets.pareto_plot import ParetoPlot
 from tui.widgets.path_view import LEGEND, PathView
 from tui.widgets.speed_profiles import SpeedProfiles
@@ -36,6 +38,7 @@ class MainScreen(Screen):
             with Vertical(id="right"):
                 yield ParetoPlot(id="pareto")
                 yield PathView(id="path")
+                yield MechanismView(id="mechanism")
                 yield Label(LEGEND, id="legend")
         yield Footer(compact=True)
 
@@ -56,7 +59,19 @@ class MainScreen(Screen):
         """Plots and sparklines for the pool's selection and the highlighted candidate."""
         self.query_one(ParetoPlot).show(pool, None if highlighted is None else highlighted.id)
         self.query_one(PathView).show(target, highlighted)
+        self.mechanism.show(target, highlighted)
         self.query_one(SpeedProfiles).show(None if pool is None else pool.selected, highlighted, picks)
+
+    @property
+    def mechanism(self) -> MechanismView:
+        return self.query_one(MechanismView)
+
+    def toggle_mechanism(self) -> None:
+        """Show the mechanism view in the place of the path view, or the path view again."""
+        shown = not self.mechanism.display
+        self.mechanism.display = shown
+        self.query_one(PathView).display = not shown
+        self.query_one("#legend", Label).update(MECHANISM_LEGEND if shown else LEGEND)
 
     def show_status(self, text: str) -> None:
         self.query_one("#status", Static).update(text)
