@@ -38,7 +38,8 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @dataclass(frozen=True)
 class Geometry:
-    """engine.linkage.LinkageGeometry's fields, for drawing tests that name their own links."""
+    """engine.linkage.LinkageGeometry's fields, for drawing tests that name their own links
+    (independent of the type table)."""
 
     ground: tuple[int, ...]
     links: tuple[tuple[int, ...], ...]
@@ -135,6 +136,23 @@ def test_a_frame_marks_ground_joints_coupler_and_draws_every_link():
     assert (codes != base[0]).any() and (base[0] == mv.backdrop(view, target, motion.coupler, True)[0]).all()
 
 
+def test_a_slider_type_draws_its_slot_and_slot_point_on_every_frame():
+    from engine.linkage import linkage_geometry
+
+    joints = np.array([[2.703, -0.547], [2.344, 0.094], [1.766, -2.828], [1.172, 0.328], [-0.453, 0.422]])
+    motion, points = mv.simulate_points("RRPR", joints)
+    geometry = linkage_geometry("RRPR")
+    assert motion.closed and points.shape == (motion.n_valid, geometry.n_points, 2)
+    view = mv.fit_viewport(points.reshape(-1, 2), 60, 24)
+    base = mv.backdrop(view, None, motion.coupler, True)
+    for pose in points[::17]:
+        text = np.vectorize(chr)(mv.draw_frame(base, view, pose, geometry)[0])
+        slider, a, b = geometry.sliders[0]
+        assert text[_cell(view, pose[slider])] == mv.SLIDER
+        assert text[_cell(view, pose[geometry.coupler])] == mv.COUPLER
+        assert text[_cell(view, 0.5 * (pose[a] + pose[b]))] in "─│╱╲" + mv.JOINT + mv.SLIDER
+
+
 def test_strips_hold_the_frames_characters_row_by_row():
     codes = np.array([[ord("a"), ord("b"), ord("▲")], [ord(" "), ord("─"), ord("─")]], np.int32)
     layers = np.array([[1, 1, 5], [0, 3, 3]], np.int8)
@@ -144,19 +162,6 @@ def test_strips_hold_the_frames_characters_row_by_row():
 
 
 # --- the widget in the app --------------------------------------------------------------------
-
-@pytest.fixture
-def local_geometry(monkeypatch):
-    """Links from the type table until engine.linkage lands (helper joints left out)."""
-    from engine.topologies import get_topology
-
-    def geometry(mech_type):
-        t = get_topology(mech_type)
-        links = tuple(tuple(j for j in link if j < t.n_joints) for link in t.links)
-        return Geometry(t.ground, tuple(link for link in links if len(link) >= 2), t.coupler)
-
-    monkeypatch.setattr(mv, "geometry_of", geometry)
-
 
 async def _loaded(app, pilot) -> None:
     t0 = time.monotonic()
@@ -177,7 +182,6 @@ def drive(scenario, size=(120, 40)):
     return asyncio.run(main())
 
 
-@pytest.mark.usefixtures("local_geometry")
 def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
     async def scenario(app, pilot):
         view, path = app.screen.query_one(MechanismView), app.screen.query_one(PathView)
@@ -199,7 +203,6 @@ def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
     assert mv.GROUND in drawing and mv.COUPLER in drawing
 
 
-@pytest.mark.usefixtures("local_geometry")
 def test_p_plays_and_pauses_the_timer_and_playing_moves_the_frame():
     async def scenario(app, pilot):
         view = app.screen.query_one(MechanismView)
@@ -221,7 +224,6 @@ def test_p_plays_and_pauses_the_timer_and_playing_moves_the_frame():
     assert playing == (True, True)
 
 
-@pytest.mark.usefixtures("local_geometry")
 def test_comma_and_full_stop_step_round_the_cycle_after_pausing():
     async def scenario(app, pilot):
         view = app.screen.query_one(MechanismView)
@@ -243,8 +245,7 @@ def test_comma_and_full_stop_step_round_the_cycle_after_pausing():
     assert on == (1, 1) and playing is False  # stepping pauses first
 
 
-@pytest.mark.usefixtures("local_geometry")
-def test_an_open_mechanism_swings_back_at_its_limit(monkeypatch):
+def test_an_open_mechanism_swings_back_at_its_limit():
     async def scenario(app, pilot):
         view = app.screen.query_one(MechanismView)
         await pilot.press("m")
@@ -264,7 +265,6 @@ def test_an_open_mechanism_swings_back_at_its_limit(monkeypatch):
     assert seen == [n - 1, n - 2, n - 3, n - 4]
 
 
-@pytest.mark.usefixtures("local_geometry")
 def test_the_view_follows_the_cursor_and_simulates_each_candidate_once(monkeypatch):
     calls = []
     simulate = engine.simulate

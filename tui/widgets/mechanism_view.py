@@ -7,8 +7,10 @@ tell the parts apart without colour (NO_COLOR). The axes have equal scale (a bra
 as wide as it is tall: a cell is about twice as tall as wide) and are fitted, with a margin,
 to the whole motion and the target, so the picture does not move between frames.
 
+Which points are grounded and which form each link come from `engine.linkage`
+(`linkage_geometry`, `linkage_points`: the given joints plus the slider types' slot point).
 The motion is simulated once per candidate (`STEPS` crank steps, cached) when the view first
-shows it; a frame only indexes into the poses. A closed motion runs round its crank cycle; an
+shows it, and turned into drawing points once; a frame only indexes into them. A closed motion runs round its crank cycle; an
 open (locking) one swings back and forth between its limits (`frame_pose`).
 """
 
@@ -163,8 +165,8 @@ def link_pairs(geometry) -> np.ndarray:
 
 def draw_frame(base: tuple[np.ndarray, np.ndarray], view: Viewport, pose: np.ndarray,
                geometry) -> tuple[np.ndarray, np.ndarray]:
-    """The backdrop with one pose's linkage on top. pose: (n_joints, 2) user units;
-    geometry: a `LinkageGeometry` (ground, links, coupler, sliders). -> codes, layers."""
+    """The backdrop with one pose's linkage on top. pose: (n_points, 2) drawing points, user
+    units (`engine.linkage.linkage_points`); geometry: its `LinkageGeometry`. -> codes, layers."""
     codes, layers = base[0].copy(), base[1].copy()
     cells_xy = view.to_dots(pose) / (2, 4)  # cell coordinates, y down
     pairs = link_pairs(geometry)
@@ -198,11 +200,17 @@ def to_strips(codes: np.ndarray, layers: np.ndarray, styles: dict, base: Style) 
     return strips
 
 
-def geometry_of(mech_type: str):
-    """The type's `engine.linkage.LinkageGeometry` (ground, links, coupler, sliders)."""
-    from engine.linkage import linkage_geometry
+def simulate_points(mech_type: str, joints: np.ndarray):
+    """One mechanism's motion (`STEPS` steps) and its drawing points (n_valid, n_points, 2),
+    or (None, None) when it cannot be simulated."""
+    import engine
+    from engine.linkage import linkage_points
 
-    return linkage_geometry(mech_type)
+    try:
+        motion = engine.simulate(mech_type, joints, STEPS)
+    except engine.MechanismError:
+        return None, None
+    return motion, linkage_points(mech_type, joints, motion.poses)
 
 
 def layer_styles(app) -> dict[int, Style]:
@@ -237,6 +245,8 @@ class MechanismView(Widget):
         self.target: np.ndarray | None = None
         self.candidate = None
         self.motion = None
+        self.points: np.ndarray | None = None  # (n_valid, n_points, 2) the motion's drawing points
+        self.geometry = None  # the shown type's engine.linkage.LinkageGeometry
         self.frame = 0
         self.playing = True
         self.animating = False  # the timer runs (playing, shown, and a motion that moves)
@@ -260,6 +270,7 @@ class MechanismView(Widget):
         if candidate is None or self.candidate is None or candidate.id != self.candidate.id:
             self.frame = 0
         self.target, self.candidate, self.motion = target, candidate, None
+        self.points = self.geometry = None
         self._scene = None
         self._shown += 1
         if self.display:
@@ -303,20 +314,17 @@ class MechanismView(Widget):
         if cand is None or self.motion is not None:
             return
         key = (cand.id, cand.mech_type, np.asarray(cand.joints).tobytes())
-        motion = self._motions.get(key)
-        if motion is None:
-            import engine
-
-            try:
-                motion = engine.simulate(cand.mech_type, cand.joints, STEPS)
-            except engine.MechanismError:
-                motion = None
-            self._motions[key] = motion
+        if key not in self._motions:
+            self._motions[key] = simulate_points(cand.mech_type, cand.joints)
             if len(self._motions) > self.KEEP:
                 self._motions.popitem(last=False)
-        else:
-            self._motions.move_to_end(key)
+        self._motions.move_to_end(key)
+        motion, self.points = self._motions[key]
         self.motion = motion
+        if motion is not None:
+            from engine.linkage import linkage_geometry
+
+            self.geometry = linkage_geometry(cand.mech_type)
         self._scene, self._shown = None, self._shown + 1
         self.frame %= self.frame_count
         self._sync_timer()
@@ -344,7 +352,7 @@ class MechanismView(Widget):
         size = (self.size.width, max(self.size.height - 1, 1))
         if self._scene is None or self._scene[0] != size:
             motion, target = self.motion, self.target
-            pts = [p for p in (target, None if motion is None else motion.poses.reshape(-1, 2))
+            pts = [p for p in (target, None if motion is None else self.points.reshape(-1, 2))
                    if p is not None]
             view = fit_viewport(np.vstack(pts) if pts else np.zeros((1, 2)), *size)
             path = None if motion is None else motion.coupler
@@ -374,8 +382,7 @@ class MechanismView(Widget):
         if self.motion is None:
             codes, layers = scene
         else:
-            codes, layers = draw_frame(scene, view, self.motion.poses[self.pose_index],
-                                       geometry_of(self.candidate.mech_type))
+            codes, layers = draw_frame(scene, view, self.points[self.pose_index], self.geometry)
         return [caption, *to_strips(codes, layers, styles, base)]
 
     def render_line(self, y: int) -> Strip:
