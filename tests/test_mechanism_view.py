@@ -185,10 +185,11 @@ def drive(scenario, size=(120, 40)):
 def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
     async def scenario(app, pilot):
         view, path = app.screen.query_one(MechanismView), app.screen.query_one(PathView)
-        states = [(view.display, path.display, view.motion is None)]
+        await pilot.press("p", "full_stop")  # no effect while the view is hidden
+        states = [(view.display, path.display, view.motion is None, view.playing, view.frame)]
         await pilot.press("m")
         await pilot.pause()
-        states.append((view.display, path.display, view.motion is None))
+        states.append((view.display, path.display, view.motion is None, view.playing))
         size, text = view.size, [s.text for s in view.frame_strips()]
         await pilot.press("m")
         await pilot.pause()
@@ -196,7 +197,7 @@ def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
         return states, size, text, app.highlighted, view.motion
 
     _, (states, size, text, hid, motion) = drive(scenario, size=(80, 24))
-    assert states == [(False, True, True), (True, False, False), (False, True, False)]
+    assert states == [(False, True, True, True, 0), (True, False, False, True), (False, True, False)]
     assert size.width >= 28 and size.height >= 6  # usable at 80 x 24
     assert text[0].startswith(f" #{hid} ") and f"/{motion.n_valid}" in text[0]
     drawing = "".join(text[1:])

@@ -35,6 +35,7 @@ RETRIEVAL = type("Retrieval", (), {"__repr__": lambda self: "RETRIEVAL"})()
 _W = Binding.Group("preset")
 _WC = Binding.Group("w_c", compact=True)
 _AL = Binding.Group("alpha", compact=True)
+_FR = Binding.Group("frame", compact=True)
 
 
 def with_pick(pool, cid: int):
@@ -85,8 +86,8 @@ class SmoothSynthApp(Dialogs, App):
         # the mechanism view (tui.widgets.mechanism_view)
         Binding("m", "mechanism", "mechanism view", id="mechanism"),
         Binding("p", "play", "play/pause", id="play"),
-        Binding("comma", "frame(-1)", "frame back", key_display=",", id="frame_back"),
-        Binding("full_stop", "frame(1)", "frame on", key_display=".", id="frame_on"),
+        Binding("comma", "frame(-1)", "frame back (pauses)", key_display=",", group=_FR, id="frame_back"),
+        Binding("full_stop", "frame(1)", "frame on (pauses)", key_display=".", group=_FR, id="frame_on"),
         Binding("escape", "cancel", "cancel", id="cancel"),
         Binding("question_mark", "help", "help", key_display="?", id="help"),
         Binding("q", "quit", "quit", id="quit"),
@@ -338,6 +339,8 @@ class SmoothSynthApp(Dialogs, App):
             return False  # a dialog is open
         if action == "cancel":
             return self.running
+        if action in ("play", "frame") and not self.main.mechanism.display:
+            return False  # the mechanism view is hidden (m shows it)
         if action in ("export", "pick", "details") and self.pool is None:
             return None  # shown greyed out until there is a pool
         if action == "refine" and (self.pool is None or self.pool.selected is None or self.running):
@@ -387,6 +390,7 @@ class SmoothSynthApp(Dialogs, App):
 
     def action_mechanism(self) -> None:
         self.main.toggle_mechanism()
+        self.refresh_bindings()  # p , . apply while the view is shown
 
     def action_play(self) -> None:
         self.main.mechanism.toggle_play()
