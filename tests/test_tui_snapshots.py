@@ -75,3 +75,22 @@ def test_details_view(app, snap_compare):
 
 def test_help_view(app, snap_compare):
     assert snap_compare(app, press=["question_mark"], terminal_size=SIZE, run_before=loaded)
+
+
+async def mechanism_paused(pilot) -> None:
+    """The loaded screen with the mechanism view shown (m), paused (p), then stepped (.) to
+    frame 5 (it played a few frames between m and p)."""
+    await loaded(pilot)
+    await pilot.press("m", "p")
+    view = pilot.app.main.mechanism
+    await pilot.press(*["full_stop"] * ((5 - view.frame) % view.frame_count))
+    await pilot.pause(0.1)
+    assert view.frame == 5 and not view.playing
+
+
+def test_mechanism_view_80x24(app, snap_compare):
+    assert snap_compare(app, terminal_size=(80, 24), run_before=mechanism_paused)
+
+
+def test_mechanism_view_120x40(app, snap_compare):
+    assert snap_compare(app, terminal_size=(120, 40), run_before=mechanism_paused)

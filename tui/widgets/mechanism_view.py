@@ -33,7 +33,7 @@ STEPS = 120
 MARGIN = 0.06
 """Fraction of the fitted bounds added on every side."""
 GROUND, JOINT, COUPLER, SLIDER, TARGET_DOT = "▲", "o", "*", "□", "·"
-LEGEND = f"{GROUND} ground {JOINT} joint {COUPLER} coupler ─ link ⠒ path {TARGET_DOT} target"
+LEGEND = f"{GROUND} ground {JOINT} joint {COUPLER} coupler ⠒ path {TARGET_DOT} target"
 
 # braille dot bits by (row 0..3, column 0..1) inside a cell (Unicode U+2800 block)
 BRAILLE_BITS = np.array([[0x01, 0x08], [0x02, 0x10], [0x04, 0x20], [0x40, 0x80]], np.uint8)
