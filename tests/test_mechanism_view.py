@@ -199,7 +199,7 @@ def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
     _, (states, size, text, hid, motion) = drive(scenario, size=(80, 24))
     assert states == [(False, True, True, True, 0), (True, False, False, True), (False, True, False)]
     assert size.width >= 28 and size.height >= 6  # usable at 80 x 24
-    assert text[0].startswith(f" #{hid} ") and f"/{motion.n_valid}" in text[0]
+    assert text[0].startswith(f" playing #{hid} ") and f"/{motion.n_valid}" in text[0]
     drawing = "".join(text[1:])
     assert mv.GROUND in drawing and mv.COUPLER in drawing
 

@@ -127,3 +127,37 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
     assert [r["selected"] for r in rows].count("1") == 1
     assert next(r["id"] for r in rows if r["selected"] == "1") == str(ref.selected.id)
     assert [r["dsl"] for r in rows] == [c.dsl for c in ref.candidates]
+
+
+def test_mechanism_view_animates_in_tmux(tmp_path):
+    """m shows the mechanism view; it plays: two captures 0.3 s apart differ; p pauses it."""
+    model = tmp_path / "tiny.pt"
+    torch.manual_seed(0)
+    torch.save({"config": TINY.to_dict(), "state_dict": MechTransformer(TINY).eval().state_dict()}, model)
+    rc = tmp_path / "rc"
+    tm = Tmux(120, 40)
+    try:
+        tm.start(_command(model, rc), tmp_path)
+        tm.wait_for(" run ")
+        tm.keys("m")
+        tm.wait_for(" pose ", timeout=20)
+        tm.wait_for(" playing #", timeout=5)
+        first = tm.screen()
+        time.sleep(0.3)
+        second = tm.screen()
+        tm.keys("p")
+        tm.wait_for(" paused #", timeout=5)
+        paused = tm.screen()
+        time.sleep(0.3)
+        still = tm.screen()
+        tm.keys("q")
+        t1 = time.monotonic()
+        while not rc.exists() or not rc.read_text().strip():
+            assert time.monotonic() - t1 < 30, f"smoothsynth did not exit; the screen:\n{tm.screen()}"
+            time.sleep(0.1)
+    finally:
+        tm.kill()
+    assert first != second, first
+    assert "▲" in first and "*" in first  # ground pivots, the coupler joint
+    assert paused == still
+    assert rc.read_text().strip() == "0"

@@ -368,7 +368,7 @@ class MechanismView(Widget):
             return f" #{cand.id} {cand.mech_type}: cannot be simulated"
         state = "playing" if self.playing and motion.n_valid > 1 else "paused"
         kind = "crank cycle" if motion.closed else "open: swings"
-        return f" #{cand.id} {cand.mech_type} pose {self.pose_index + 1}/{motion.n_valid} {kind} {state}"
+        return f" {state} #{cand.id} {cand.mech_type} pose {self.pose_index + 1}/{motion.n_valid} {kind}"
 
     def frame_strips(self) -> list[Strip]:
         """The current frame as one Strip per widget row (caption first)."""
