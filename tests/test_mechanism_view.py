@@ -191,15 +191,17 @@ def test_m_shows_the_view_in_the_place_of_the_path_view_and_hides_it():
         await pilot.pause()
         states.append((view.display, path.display, view.motion is None, view.playing))
         size, text = view.size, [s.text for s in view.frame_strips()]
+        caption = view._caption()
         await pilot.press("m")
         await pilot.pause()
         states.append((view.display, path.display, view.animating))
-        return states, size, text, app.highlighted, view.motion
+        return states, size, text, caption, app.highlighted, view.motion
 
-    _, (states, size, text, hid, motion) = drive(scenario, size=(80, 24))
+    _, (states, size, text, caption, hid, motion) = drive(scenario, size=(80, 24))
     assert states == [(False, True, True, True, 0), (True, False, False, True), (False, True, False)]
     assert size.width >= 28 and size.height >= 6  # usable at 80 x 24
-    assert text[0].startswith(f" playing #{hid} ") and f"/{motion.n_valid}" in text[0]
+    assert text[0] == caption[: size.width].ljust(size.width)
+    assert caption.startswith(f" playing #{hid} ") and f"/{motion.n_valid} " in caption
     drawing = "".join(text[1:])
     assert mv.GROUND in drawing and mv.COUPLER in drawing
 

@@ -69,7 +69,7 @@ class MainScreen(Screen):
     def toggle_mechanism(self) -> None:
         """Show the mechanism view in the place of the path view, or the path view again."""
         shown = not self.mechanism.display
-        self.mechanism.display = shown
+        self.mechanism.set_shown(shown)
         self.query_one(PathView).display = not shown
         self.query_one("#legend", Label).update(MECHANISM_LEGEND if shown else LEGEND)
 

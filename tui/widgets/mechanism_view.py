@@ -231,9 +231,9 @@ def layer_styles(app) -> dict[int, Style]:
 class MechanismView(Widget):
     """The highlighted candidate's linkage, animated (a Textual timer at `FPS`).
 
-    Attributes down: `show(target, candidate)`, `toggle_play()`, `step(delta)`. State: `frame`
-    (the animation frame, 0 .. frame_count - 1), `playing`, `animating` (the timer runs),
-    `pose_index` (the pose shown).
+    Attributes down: `show(target, candidate)`, `set_shown(shown)`, `toggle_play()`,
+    `step(delta)`. State: `frame` (the animation frame, 0 .. frame_count - 1), `playing`,
+    `animating` (the timer runs), `pose_index` (the pose shown).
     Row 0 is a caption; the drawing fills the rows below it.
     """
 
@@ -308,12 +308,16 @@ class MechanismView(Widget):
 
     # ---- motion and timer ----------------------------------------------------------------
 
+    @staticmethod
+    def _motion_key(cand) -> tuple:
+        return cand.id, cand.mech_type, np.asarray(cand.joints).tobytes()
+
     def _load_motion(self) -> None:
         """Simulate the shown candidate once (kept for the last KEEP candidates)."""
         cand = self.candidate
         if cand is None or self.motion is not None:
             return
-        key = (cand.id, cand.mech_type, np.asarray(cand.joints).tobytes())
+        key = self._motion_key(cand)
         if key not in self._motions:
             self._motions[key] = simulate_points(cand.mech_type, cand.joints)
             if len(self._motions) > self.KEEP:
@@ -339,12 +343,14 @@ class MechanismView(Widget):
         else:
             self._timer.pause()
 
-    def on_show(self) -> None:
-        self._load_motion()
+    def set_shown(self, shown: bool) -> None:
+        """Show (simulating the candidate if it is new) or hide the view; hidden, it does not
+        animate."""
+        self.display = shown
+        if shown:
+            self._load_motion()
         self._sync_timer()
-
-    def on_hide(self) -> None:
-        self._sync_timer()
+        self.refresh()
 
     # ---- drawing -------------------------------------------------------------------------
 
@@ -365,7 +371,8 @@ class MechanismView(Widget):
         if cand is None:
             return " no candidate"
         if motion is None:
-            return f" #{cand.id} {cand.mech_type}: cannot be simulated"
+            failed = self.display and self._motions.get(self._motion_key(cand)) == (None, None)
+            return f" #{cand.id} {cand.mech_type}" + (": cannot be simulated" if failed else "")
         state = "playing" if self.playing and motion.n_valid > 1 else "paused"
         kind = "crank cycle" if motion.closed else "open: swings"
         return f" {state} #{cand.id} {cand.mech_type} pose {self.pose_index + 1}/{motion.n_valid} {kind}"
