@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from rich.segment import Segment
@@ -196,7 +197,7 @@ def to_strips(codes: np.ndarray, layers: np.ndarray, styles: dict, base: Style) 
         cut = np.flatnonzero(np.diff(row_layers)) + 1
         bounds = [0, *cut.tolist(), len(text)]
         strips.append(Strip([Segment(text[s:e], base + styles.get(int(row_layers[s]), Style()))
-                             for s, e in zip(bounds[:-1], bounds[1:])], len(text)))
+                             for s, e in pairwise(bounds)], len(text)))
     return strips
 
 
