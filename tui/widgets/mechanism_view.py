@@ -255,7 +255,7 @@ class MechanismView(Widget):
         self._scene = None  # (size, viewport, backdrop) for the shown candidate and target
         self._styles = None  # ((theme, no_color), styles)
         self._lines = None  # (what the frame shows, its strips)
-        self._shown = 0  # counts show() calls that changed the candidate or target
+        self._shown = 0  # counts changes of the scene (candidate, target, motion)
         self._timer = None
 
     def on_mount(self) -> None:
