@@ -130,12 +130,13 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
 
 
 def test_mechanism_view_animates_in_tmux(tmp_path):
-    """m shows the mechanism view; it plays: two captures 0.3 s apart differ; p pauses it."""
+    """m shows the mechanism view; it plays: captures 0.3 s apart differ (or, where the swing
+    of an open motion came back to the same pose, 0.15 s later); p pauses it."""
     model = tmp_path / "tiny.pt"
     torch.manual_seed(0)
     torch.save({"config": TINY.to_dict(), "state_dict": MechTransformer(TINY).eval().state_dict()}, model)
     rc = tmp_path / "rc"
-    tm = Tmux(120, 40)
+    tm = Tmux()
     try:
         tm.start(_command(model, rc), tmp_path)
         tm.wait_for(" run ")
@@ -145,6 +146,8 @@ def test_mechanism_view_animates_in_tmux(tmp_path):
         first = tm.screen()
         time.sleep(0.3)
         second = tm.screen()
+        time.sleep(0.15)  # an open motion's swing can bring a pose back after 0.3 s
+        third = tm.screen()
         tm.keys("p")
         tm.wait_for(" paused #", timeout=5)
         paused = tm.screen()
@@ -157,7 +160,7 @@ def test_mechanism_view_animates_in_tmux(tmp_path):
             time.sleep(0.1)
     finally:
         tm.kill()
-    assert first != second, first
+    assert first != second or second != third, first
     assert "▲" in first and "*" in first  # ground pivots, the coupler joint
     assert paused == still
     assert rc.read_text().strip() == "0"
