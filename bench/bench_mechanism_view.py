@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from tiny import StandInGenerator  # noqa: E402
+
 from tui.app import SmoothSynthApp  # noqa: E402
 from tui.widgets import mechanism_view as mv  # noqa: E402
 from tui.widgets.path_view import PathView  # noqa: E402

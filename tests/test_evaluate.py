@@ -13,13 +13,11 @@ import shutil
 
 import numpy as np
 import pytest
-
-import engine
 import torch
 from tiny import TINY, tiny_model
 
+import engine
 from engine.evaluation.report import PAPER_TABLE1, SAMPLE_COLUMNS, TABLE_COLUMNS, headlines, stage_strategies
-from engine.evaluation.stages import STAGES
 from engine.evaluation.samples import (
     RESULTS,
     ROW_CONDITIONS,
@@ -28,6 +26,7 @@ from engine.evaluation.samples import (
     load_valset,
     target_of,
 )
+from engine.evaluation.stages import STAGES
 from engine.evaluation.study import StudyMismatch, run_study
 from engine.model.generator import Generator
 from engine.options import GENERATORS
@@ -283,7 +282,8 @@ def test_cli_evaluate_and_figures(study, model_file, tmp_path, capsys):
     assert "Objective space: sample 1, affine pool" in fig and "Pareto front" in fig
     assert "Speed profiles of the picks: sample 1, crank pool" in fig and "\x1b" not in fig
     assert fig.strip() in text
-    rows = {(r["strategy"], r["condition"]): r for r in _csv(out / "samples.csv") if r["sample"] == "1"}
+    rows = {(r["strategy"], r["condition"]): r for r in _csv(out / "samples.csv")
+            if r["sample"] == "1" and r["stage"] == "raw"}
     assert f"DTW {float(rows['affine', 'curve']['dtw']):.3f}" in fig
     try:
         import matplotlib  # noqa: F401

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tiny import StandInGenerator
 
 import engine
 from tui.app import SmoothSynthApp
@@ -26,8 +27,6 @@ from tui.widgets import mechanism_view as mv
 from tui.widgets.candidate_table import CandidateTable
 from tui.widgets.mechanism_view import MechanismView
 from tui.widgets.path_view import PathView
-
-from tiny import StandInGenerator
 
 ROOT = Path(__file__).resolve().parents[1]
 CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
@@ -38,7 +37,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @dataclass(frozen=True)
 class Geometry:
-    """engine.linkage.LinkageGeometry's fields, for drawing tests that name their own links
+    """engine.kinematics.linkage.LinkageGeometry's fields, for drawing tests that name their own links
     (independent of the type table)."""
 
     ground: tuple[int, ...]
@@ -137,7 +136,7 @@ def test_a_frame_marks_ground_joints_coupler_and_draws_every_link():
 
 
 def test_a_slider_type_draws_its_slot_and_slot_point_on_every_frame():
-    from engine.linkage import linkage_geometry
+    from engine.kinematics.linkage import linkage_geometry
 
     joints = np.array([[2.703, -0.547], [2.344, 0.094], [1.766, -2.828], [1.172, 0.328], [-0.453, 0.422]])
     motion, points = mv.simulate_points("RRPR", joints)

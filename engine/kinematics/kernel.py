@@ -214,7 +214,7 @@ def _solve_block(pos, guess, block_joints, block_pairs, blen, scale, slot, J, r)
         pos[block_joints[i], 0] = guess[block_joints[i], 0]
         pos[block_joints[i], 1] = guess[block_joints[i], 1]
     tol = 1e-13 * scale * scale
-    for it in range(_NEWTON_ITERS):
+    for _ in range(_NEWTON_ITERS):
         worst = 0.0
         for q in range(nv):
             a, b = block_pairs[q, 0], block_pairs[q, 1]

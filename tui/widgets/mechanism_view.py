@@ -7,11 +7,11 @@ tell the parts apart without colour (NO_COLOR). The axes have equal scale (a bra
 as wide as it is tall: a cell is about twice as tall as wide) and are fitted, with a margin,
 to the whole motion and the target, so the picture does not move between frames.
 
-Which points are grounded and which form each link come from `engine.linkage`
+Which points are grounded and which form each link come from `engine.kinematics.linkage`
 (`linkage_geometry`, `linkage_points`: the given joints plus the slider types' slot point).
 The motion is simulated once per candidate (`STEPS` crank steps, cached) when the view first
-shows it, and turned into drawing points once; a frame only indexes into them. A closed motion runs round its crank cycle; an
-open (locking) one swings back and forth between its limits (`frame_pose`).
+shows it, and turned into drawing points once; a frame only indexes into them. A closed
+motion runs round its crank cycle; an open (locking) one swings back and forth between its limits (`frame_pose`).
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def link_pairs(geometry) -> np.ndarray:
 def draw_frame(base: tuple[np.ndarray, np.ndarray], view: Viewport, pose: np.ndarray,
                geometry) -> tuple[np.ndarray, np.ndarray]:
     """The backdrop with one pose's linkage on top. pose: (n_points, 2) drawing points, user
-    units (`engine.linkage.linkage_points`); geometry: its `LinkageGeometry`. -> codes, layers."""
+    units (`engine.kinematics.linkage.linkage_points`); geometry: its `LinkageGeometry`. -> codes, layers."""
     codes, layers = base[0].copy(), base[1].copy()
     cells_xy = view.to_dots(pose) / (2, 4)  # cell coordinates, y down
     pairs = link_pairs(geometry)
@@ -205,7 +205,7 @@ def simulate_points(mech_type: str, joints: np.ndarray):
     """One mechanism's motion (`STEPS` steps) and its drawing points (n_valid, n_points, 2),
     or (None, None) when it cannot be simulated."""
     import engine
-    from engine.linkage import linkage_points
+    from engine.kinematics.linkage import linkage_points
 
     try:
         motion = engine.simulate(mech_type, joints, STEPS)
@@ -247,7 +247,7 @@ class MechanismView(Widget):
         self.candidate = None
         self.motion = None
         self.points: np.ndarray | None = None  # (n_valid, n_points, 2) the motion's drawing points
-        self.geometry = None  # the shown type's engine.linkage.LinkageGeometry
+        self.geometry = None  # the shown type's engine.kinematics.linkage.LinkageGeometry
         self.frame = 0
         self.playing = True
         self.animating = False  # the timer runs (playing, shown, and a motion that moves)
@@ -327,7 +327,7 @@ class MechanismView(Widget):
         motion, self.points = self._motions[key]
         self.motion = motion
         if motion is not None:
-            from engine.linkage import linkage_geometry
+            from engine.kinematics.linkage import linkage_geometry
 
             self.geometry = linkage_geometry(cand.mech_type)
         self._scene, self._shown = None, self._shown + 1
