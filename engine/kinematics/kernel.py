@@ -468,12 +468,19 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
             continue
         alive[l] = True
         p, bl = op_params(ops, block_pairs, inits[i])
-        params[:, :, l] = p
-        blen[:, l] = bl
+        # element loops, not slice assignments: an array assigned to a slice compiles numba's
+        # shape-mismatch message (string formatting), seconds of first-run compilation
+        for q in range(n_ops):
+            for c in range(6):
+                params[q, c, l] = p[q, c]
+        for q in range(k_pairs):
+            blen[q, l] = bl[q]
         for j in range(n_int):
             init[j, 0, l], init[j, 1, l] = inits[i, j, 0], inits[i, j, 1]
         scale[l] = mechanism_scale(inits[i])
-        tri_sign[:, l] = triangle_signs(triangles, inits[i])
+        signs = triangle_signs(triangles, inits[i])
+        for q in range(n_tri):
+            tri_sign[q, l] = signs[q]
     n_max = np.full(L, steps - 1, np.int64)
     nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
                    init, cos_t, sin_t, 1.0, n_max, alive, poses, start, np.int64(1), out_idx)
@@ -508,6 +515,22 @@ def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, s
     closed = np.zeros(n, np.bool_)
     n_blocks = (n + LANES - 1) // LANES
     for blk in prange(n_blocks):
+        _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
+                        cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
+    return n_valid, n_back, closed
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def simulate_serial(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
+                    poses):
+    """`simulate_many` on the calling thread: the same arguments and results bit for bit (each
+    block of LANES is independent). A serial kernel compiles several times faster than a
+    parallel one, which is what a small batch (a candidate pool's dozens per type) wants."""
+    n = inits.shape[0]
+    n_valid = np.zeros(n, np.int64)
+    n_back = np.zeros(n, np.int64)
+    closed = np.zeros(n, np.bool_)
+    for blk in range((n + LANES - 1) // LANES):
         _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
                         cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
     return n_valid, n_back, closed

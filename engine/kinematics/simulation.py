@@ -7,7 +7,9 @@ joints into the solver's internal pose (adding the RRRP slider pin), picks the k
 wraps results in frozen dataclasses. A batch of at least FUSED_MIN_BATCH mechanisms runs on
 the fused kernel; smaller ones (single motions, candidate pools) on the generic kernel, which
 is as fast at that size and spares each type's first call its own compilation (seconds,
-once per machine: numba caches it).
+once per machine: numba caches it), in its serial form (`simulate_serial`: one compilation
+for every type, several times faster to compile than the parallel `simulate_many`, which a
+large batch with fused=False runs).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from engine.kinematics.kernel import simulate_many
+from engine.kinematics.kernel import simulate_many, simulate_serial
 from engine.kinematics.mechanism import Mechanism, MechanismError, validate
 from engine.kinematics.topologies import get_plan, get_topology
 
@@ -154,7 +156,7 @@ def _fused_kernel(mech_type: str):
 def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
                    check: bool = True, coupler_only: bool = False,
                    fused: bool | None = None) -> BatchMotion:
-    """Simulate N mechanisms of one type in one parallel numba call.
+    """Simulate N mechanisms of one type in one numba call (parallel from FUSED_MIN_BATCH rows).
 
     joints: (N, n, 2) float64, user units. Rows that fail validation get n_valid 0 (no
     exception). check=False skips the per-row validation (the caller guarantees distinct,
@@ -184,7 +186,7 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
         n_valid, n_back, closed = _fused_kernel(mech_type)(
             plan.ops, plan.block_pairs, plan.triangles, inits, ok, cos_t, sin_t, out_idx, poses)
     else:
-        n_valid, n_back, closed = simulate_many(plan.ops, plan.block_joints, plan.block_pairs,
-                                                plan.triangles, inits, ok, cos_t, sin_t,
-                                                out_idx, poses)
+        generic = simulate_serial if joints.shape[0] < FUSED_MIN_BATCH else simulate_many
+        n_valid, n_back, closed = generic(plan.ops, plan.block_joints, plan.block_pairs,
+                                          plan.triangles, inits, ok, cos_t, sin_t, out_idx, poses)
     return BatchMotion(mech_type, poses, n_valid, n_back, closed, ids)

@@ -22,10 +22,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange, uint64
+from numba import njit, uint64
 
 from engine.curves.geometry import is_closed
 from engine.metrics.dtw_invariant import _cyclic_values
+from engine.runtime import run_chunks
 
 __all__ = [
     "DTWAlignment",
@@ -282,11 +283,12 @@ def _bruteforce_values(tx, ty, cx, cy, vals):
         vals[k] = _dtw_sq(tx, ty, sx, sy)
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _batch(tx, ty, fx, fy, offsets, invariant, closed, out):
     """out[c] = (plain or invariant) DTW of the target against flat candidate c, the rows
-    offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only)."""
-    for c in prange(out.shape[0]):
+    offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only). Serial:
+    `run_chunks` runs it on row ranges in threads."""
+    for c in range(out.shape[0]):
         s = offsets[c]
         e = offsets[c + 1]
         if invariant:
@@ -297,10 +299,10 @@ def _batch(tx, ty, fx, fy, offsets, invariant, closed, out):
             out[c] = np.sqrt(_dtw_sq(tx, ty, fx[s:e], fy[s:e]))
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _align_batch(tx, ty, fx, fy, offsets, closed, out):
     """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`_batch`'s rows)."""
-    for c in prange(out.shape[0]):
+    for c in range(out.shape[0]):
         s = offsets[c]
         e = offsets[c + 1]
         res = np.empty(3)
@@ -413,7 +415,7 @@ def dtw_batch(
     invariant: bool = False,
     closed: bool | np.ndarray | Sequence[bool] | None = None,
 ) -> np.ndarray:
-    """(N,) float64 DTW of (n, 2) `target` vs each candidate, parallel over candidates.
+    """(N,) float64 DTW of (n, 2) `target` vs each candidate, in threads over candidates.
 
     `candidates`: an (N, m, 2) array or a sequence of (m_i, 2) arrays. `closed` (only used
     with ``invariant=True``): None (auto-detect per candidate), a bool, or an (N,) bool array.
@@ -427,10 +429,9 @@ def dtw_batch(
     out = np.empty(n_c)
     if n_c == 0:
         return out
-    if not invariant:
-        _batch(tx, ty, fx, fy, offsets, False, np.zeros(n_c, dtype=np.bool_), out)
-        return out
-    _batch(tx, ty, fx, fy, offsets, True, _closed_flags(closed, flat, offsets), out)
+    flags = _closed_flags(closed, flat, offsets) if invariant else np.zeros(n_c, dtype=np.bool_)
+    run_chunks(lambda lo, hi: _batch(tx, ty, fx, fy, offsets[lo:hi + 1], bool(invariant),
+                                     flags[lo:hi], out[lo:hi]), n_c)
     return out
 
 
@@ -448,7 +449,7 @@ def _closed_flags(closed, flat, offsets) -> np.ndarray:
 
 
 def dtw_align_batch(target, candidates, closed=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`dtw_align` of every candidate in one parallel call: (values (N,) float64, shifts (N,)
+    """`dtw_align` of every candidate in one threaded call: (values (N,) float64, shifts (N,)
     int64, reversed (N,) bool); `candidates` and `closed` as in `dtw_batch`. The values are
     bit for bit `dtw_batch(..., invariant=True)`'s."""
     t = _as_curve(target, "target")
@@ -458,5 +459,7 @@ def dtw_align_batch(target, candidates, closed=None) -> tuple[np.ndarray, np.nda
     _raise_status(status, "candidates")
     out = np.empty((n_c, 3))
     if n_c:
-        _align_batch(tx, ty, fx, fy, offsets, _closed_flags(closed, flat, offsets), out)
+        flags = _closed_flags(closed, flat, offsets)
+        run_chunks(lambda lo, hi: _align_batch(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
+                                               out[lo:hi]), n_c)
     return out[:, 0].copy(), out[:, 1].astype(np.int64), out[:, 2] > 0.5

@@ -32,12 +32,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from engine.kinematics.simulation import simulate_batch
 from engine.kinematics.topologies import get_topology
 from engine.metrics.dtw import dtw_align_batch, dtw_batch
 from engine.metrics.dtw_path import band_kernel, normalized_pair, path_kernel
+from engine.runtime import run_chunks
 
 __all__ = ["Alignment", "align", "align_batch", "fit_similarity", "similarity_kernel"]
 
@@ -159,7 +160,8 @@ def _align_one(tn, cn, max_iter, tol, radius, out):
         gain = (best - sq) / best
         best = sq
         path, spare, length = spare, path, size
-        out[:4] = fit
+        for q in range(4):  # a loop: an array slice assignment compiles numba's shape-error text
+            out[q] = fit[q]
         accepted += 1
         if gain < tol:
             break
@@ -167,9 +169,11 @@ def _align_one(tn, cn, max_iter, tol, radius, out):
     out[5] = accepted
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _align_many(tn, flat, offsets, max_iter, tol, radius, out):
-    for c in prange(out.shape[0]):
+    """`_align_one` of the flat candidates offsets[c]:offsets[c+1] into out[c] (serial:
+    `run_chunks` runs it on row ranges in threads)."""
+    for c in range(out.shape[0]):
         _align_one(tn, flat[offsets[c]:offsets[c + 1]], max_iter, tol, radius, out[c])
 
 
@@ -192,7 +196,7 @@ def fit_similarity(target_points, candidate_points) -> tuple[complex, np.ndarray
 def _raw_and_orders(trajectories, target, invariant: bool, closed) -> tuple[np.ndarray, list[np.ndarray]]:
     """(DTW (R,) of each row as it is, (T,) pose indices of the order its fit works on (module
     doc, step 1)): the invariant DTW's start shift and direction, or the poses' own order;
-    one parallel DTW call."""
+    one threaded DTW call."""
     if not invariant:
         raw = dtw_batch(target, list(trajectories))
         return raw, [np.arange(tr.shape[0]) for tr in trajectories]
@@ -249,8 +253,9 @@ def _fit_rows(target, trajs, orders, max_iter, tol):
     offsets = np.zeros(len(trajs) + 1, dtype=np.int64)
     np.cumsum([tr.shape[0] for tr in trajs], out=offsets[1:])
     out = np.empty((len(trajs), 6))
-    _align_many(tn, np.ascontiguousarray((flat - mean) / rms), offsets, int(max_iter), float(tol),
-                BAND_RADIUS, out)
+    flat_n = np.ascontiguousarray((flat - mean) / rms)
+    run_chunks(lambda lo, hi: _align_many(tn, flat_n, offsets[lo:hi + 1], int(max_iter), float(tol),
+                                          BAND_RADIUS, out[lo:hi]), len(trajs), min_chunk=2)
     z = out[:, 0] + 1j * out[:, 1]
     mean_c = mean[0] + 1j * mean[1]
     tau_c = mean_c + rms * (out[:, 2] + 1j * out[:, 3]) - z * mean_c  # normalized -> user frame
