@@ -102,3 +102,18 @@ def test_batch_size_picks_the_kernel(monkeypatch):
     assert calls == [FUSED_MIN_BATCH] and res.closed.all()
     res = simulate_batch("RRRR", np.repeat(joints[None], 3, axis=0), fused=True)
     assert calls == [FUSED_MIN_BATCH, 3] and res.closed.all()
+
+
+@pytest.mark.parametrize("name", ["RRRR", "RRRP", "Steph2T1A1", "Watt2T2A2"])
+def test_serial_generic_equals_parallel_generic(ref, name):
+    """Below FUSED_MIN_BATCH rows the generic kernel runs serially (simulate_serial), from it
+    in parallel (simulate_many): the same motions bit for bit."""
+    joints = _mechanisms(ref, name, seed=TYPES.index(name))
+    big = np.concatenate([joints] * (FUSED_MIN_BATCH // len(joints) + 1))
+    assert len(big) >= FUSED_MIN_BATCH
+    par = simulate_batch(name, big, fused=False)
+    parts = [simulate_batch(name, big[k:k + 100], fused=False) for k in range(0, len(big), 100)]
+    np.testing.assert_array_equal(par.poses, np.concatenate([p.poses for p in parts]))
+    for field in ("n_valid", "n_backward", "closed"):
+        np.testing.assert_array_equal(getattr(par, field),
+                                      np.concatenate([getattr(p, field) for p in parts]))

@@ -5,7 +5,7 @@ of seconds each, about a minute in all for a pool) and loads it from the cache a
 (milliseconds). `warm_up(progress)` runs `engine.synthesis.pipeline.synthesize` once on a
 tiny problem (a 64-point circle, `STEPS` poses per revolution, two stored validation
 mechanisms and no model: torch is not imported), so every kernel a pool's simulation,
-scoring and alignment call is compiled with the argument types the pipeline gives it; a
+scoring, alignment and refinement call is compiled with the argument types the pipeline gives it; a
 user interface calls it first to say what the wait is. With a warm cache it costs
 milliseconds beyond the cache loads the first pool would make anyway.
 """
@@ -22,7 +22,8 @@ __all__ = ["PHASES", "STEPS", "WarmUpGenerator", "warm_up"]
 STEPS = 24  # poses per revolution of the warm-up run (kernel signatures do not depend on it)
 PHASES = {"simulating": "compiling the simulator",
           "scoring": "compiling DTW",
-          "aligning": "compiling the alignment"}
+          "aligning": "compiling the alignment",
+          "refining": "compiling the refinement"}
 """synthesize's phase -> the phase name `warm_up` reports (each is first-run only)."""
 
 
@@ -48,7 +49,7 @@ class WarmUpGenerator:
 
 
 def warm_up(progress: Callable[[str], None] | None = None) -> dict[str, float]:
-    """Compile or load every kernel of a pool's simulation, scoring and alignment.
+    """Compile or load every kernel of a pool's simulation, scoring, alignment and refinement.
 
     progress: called as progress(name) as each phase starts (the values of PHASES).
     Returns {phase name: seconds}.
@@ -66,7 +67,8 @@ def warm_up(progress: Callable[[str], None] | None = None) -> dict[str, float]:
 
     angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
     circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    synthesize(circle, strategy="affine", generator=WarmUpGenerator(), steps=STEPS, progress=say)
+    synthesize(circle, strategy="affine", generator=WarmUpGenerator(), steps=STEPS, refine=1,
+               progress=say)
     end = time.perf_counter()
     for k, (name, t) in enumerate(marks):
         seconds[name] = (marks[k + 1][1] if k + 1 < len(marks) else end) - t
