@@ -40,7 +40,7 @@ def test_run_chunks_calls_every_row_once():
 def _curves(seed: int, count: int):
     rng = np.random.default_rng(seed)
     out = []
-    for k in range(count):
+    for _ in range(count):
         m = int(rng.integers(20, 60))
         a = np.linspace(0, 2 * np.pi, m, endpoint=False) + rng.uniform(0, 6)
         r = 1 + 0.3 * rng.standard_normal(m)

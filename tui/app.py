@@ -186,6 +186,9 @@ class SmoothSynthApp(Dialogs, App):
             gen = get_generator(spec)  # FileNotFoundError / ModelFileError: one line in the UI
         if worker.is_cancelled:
             return
+        engine.warm_up(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
+        if worker.is_cancelled:
+            return
         self.post_message(RunProgress(run_id, f"synthesizing ({settings.strategy})"))
         pool = engine.synthesize(points, strategy=settings.strategy, generator=gen, weights=w_c,
                                  alpha=alpha, seed=settings.seed)

@@ -334,6 +334,7 @@ def select(args) -> int:
     if isinstance(checked, str):
         return fail(checked)
     mech_type, curve, gen = checked
+    warm_up_with_status()
     try:
         pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
                           weights=args.weight, alpha=args.alpha, mech_type=mech_type,
@@ -350,6 +351,18 @@ def select(args) -> int:
         return fail(problem)
     print_pool(pool, stderr="-" in (args.csv, args.json))
     return ExitCode.OK
+
+
+def warm_up_with_status() -> None:
+    """`engine.synthesis.warmup.warm_up` with a transient status line on stderr while numba
+    compiles the kernels ("compiling the simulator (first run only)"); milliseconds when its
+    cache is warm."""
+    from rich.console import Console
+
+    from engine.synthesis.warmup import warm_up
+
+    with Console(stderr=True).status("loading the compiled kernels") as status:
+        warm_up(lambda phase: status.update(f"{phase} (first run only)"))
 
 
 def print_pool(pool, stderr: bool) -> None:
