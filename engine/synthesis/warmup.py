@@ -6,18 +6,21 @@ of seconds each, about a minute in all for a pool) and loads it from the cache a
 tiny problem (a 64-point circle, `STEPS` poses per revolution, two stored validation
 mechanisms and no model: torch is not imported), so every kernel a pool's simulation,
 scoring, alignment and refinement call is compiled with the argument types the pipeline gives it; a
-user interface calls it first to say what the wait is. With a warm cache it costs
-milliseconds beyond the cache loads the first pool would make anyway.
+user interface calls it first to say what the wait is. On a cold cache the DTW and
+alignment kernels compile in a second process meanwhile (`compile_scoring`), so two cores
+share the work. With a warm cache it costs milliseconds beyond the cache loads the first
+pool would make anyway.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PHASES", "STEPS", "WarmUpGenerator", "warm_up"]
+__all__ = ["PHASES", "STEPS", "WarmUpGenerator", "compile_scoring", "warm_up"]
 
 STEPS = 24  # poses per revolution of the warm-up run (kernel signatures do not depend on it)
 PHASES = {"simulating": "compiling the simulator",
@@ -48,18 +51,42 @@ class WarmUpGenerator:
         return seq, type_idx, joints
 
 
-def warm_up(progress: Callable[[str], None] | None = None) -> dict[str, float]:
+def compile_scoring() -> None:
+    """Compile (or load) the DTW and alignment kernels of a closed target's pool, with the
+    argument types the pipeline gives them, on tiny inputs and without the simulator (what
+    `warm_up` runs in a second process while it compiles the simulator)."""
+    from engine.metrics.dtw import dtw_batch
+    from engine.synthesis.alignment import align_batch
+    from engine.synthesis.pool import read_only
+
+    angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    target = read_only(np.stack([np.cos(angle), np.sin(angle)], axis=1))
+    traj = read_only(np.stack([1.2 * np.cos(angle[::3]), 0.8 * np.sin(angle[::3])], axis=1) + 0.1)
+    joints = np.array([[0.0, 0.0], [0.3, 0.0], [1.0, 0.9], [1.2, 0.0], [0.6, 1.4]])
+    dtw_batch(target, [traj], invariant=True, closed=np.array([True]))
+    align_batch(["RRRR"], [joints], [traj], [True], target, invariant=True, steps=STEPS)
+
+
+def warm_up(progress: Callable[[str], None] | None = None, *, processes: int = 2) -> dict[str, float]:
     """Compile or load every kernel of a pool's simulation, scoring, alignment and refinement.
 
     progress: called as progress(name) as each phase starts (the values of PHASES).
+    processes: 2 compiles the DTW and alignment kernels (`compile_scoring`) in a second
+    process (a child interpreter) while this one compiles the simulator, the numba cache handing them
+    over; 1 compiles everything here. A second process is started only when the simulator's
+    kernel is not in the cache yet (a cold cache).
     Returns {phase name: seconds}.
     """
+    from engine.kinematics.kernel import simulate_serial
     from engine.synthesis.pipeline import synthesize
 
+    helper = _start_helper() if processes > 1 and _cold(simulate_serial) else None
     seconds: dict[str, float] = {}
     marks: list[tuple[str, float]] = []
 
     def say(phase: str) -> None:
+        if phase == "scoring" and helper is not None:
+            helper.wait()  # its kernels are in the cache now: this process loads them
         if phase in PHASES:
             marks.append((PHASES[phase], time.perf_counter()))
             if progress is not None:
@@ -73,3 +100,26 @@ def warm_up(progress: Callable[[str], None] | None = None) -> dict[str, float]:
     for k, (name, t) in enumerate(marks):
         seconds[name] = (marks[k + 1][1] if k + 1 < len(marks) else end) - t
     return seconds
+
+
+def _start_helper():
+    """A child interpreter running compile_scoring (not multiprocessing: that would import
+    the caller's __main__ again), with this process's environment and engine on its path."""
+    import os
+    import subprocess
+    import sys
+
+    root = str(Path(__file__).resolve().parents[2])
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    return subprocess.Popen([sys.executable, "-c", "from engine.synthesis.warmup import compile_scoring; "
+                             "compile_scoring()"], env={**os.environ, "PYTHONPATH": path},
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def _cold(dispatcher) -> bool:
+    """True when numba's cache holds no compiled version of the kernel (its index file)."""
+    try:
+        return not Path(dispatcher._cache._cache_file._index_path).exists()
+    except AttributeError:  # a numba without this layout: assume warm (no second process)
+        return False
