@@ -367,3 +367,16 @@ def test_tuning_split_is_disjoint_from_validation_and_training(valset):
     for chunk in itertools.islice(dataset.stream(0, 512), 1):
         assert not keys & _keys(chunk.tokens, chunk.ctrl)
     assert len({dataset.TRAIN_KEY, dataset.VALSET_KEY, dataset.TUNE_KEY}) == 3
+
+
+def test_generic_kernel_chunk_equals_fused_kernel_chunk():
+    """sample_chunk(fused=False) (the retrieval build's) gives the fused kernels' samples bit
+    for bit: the same accepted mechanisms, curves, tokens and statistics."""
+    import dataclasses
+
+    rng_seed = dataset.chunk_rng(20260404, 0, key=2)
+    a, sa = dataset.sample_chunk(rng_seed, 1500, curves=True)
+    b, sb = dataset.sample_chunk(dataset.chunk_rng(20260404, 0, key=2), 1500, curves=True, fused=False)
+    for field in dataclasses.fields(a):
+        np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name), err_msg=field.name)
+    assert sa.candidates == sb.candidates and sa.rejected == sb.rejected

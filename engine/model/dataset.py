@@ -46,7 +46,7 @@ validation set (`engine.model.make_valset`) from spawn keys (1, i), a disjoint s
 seed. Results do not depend on the number of numba threads.
 
 Every type simulates on its fused kernel (`engine.kinematics.generated`, `fused=True`
-whatever the batch size). Numba threads parallelize each simulator call but not the numpy
+whatever the batch size; `sample_chunk(fused=False)`: the generic kernel, the same samples). Numba threads parallelize each simulator call but not the numpy
 work between the calls; `stream(workers=N)` makes whole chunks in N processes instead (the
 same chunks). Under numba's OpenMP layer its threads busy-wait between the simulator calls and
 slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue. Rates:
@@ -172,7 +172,7 @@ def _split(quota: int, n_closed: int, n_open: int) -> int | None:
     return int(min(max(natural, lo, quota - n_open), quota - lo, n_closed))
 
 
-def _generate_type(rng, t: int, quota: int, stats: dict, want_curve: bool):
+def _generate_type(rng, t: int, quota: int, stats: dict, want_curve: bool, fused: bool = True):
     """quota valid samples of type t with the closed window; arrays as simulate_candidates'.
 
     Rounds of candidates sized from the expected acceptance of each kind (ACCEPTANCE as a
@@ -189,7 +189,7 @@ def _generate_type(rng, t: int, quota: int, stats: dict, want_curve: bool):
         need = max((lo - have[True]) / acc[True], (lo - have[False]) / acc[False],
                    (quota - have[True] - have[False]) / (acc[True] + acc[False]))
         m = int(min(MAX_BATCH, math.ceil(need * (1.0 if cands == 0 else 1.1)) + 4))
-        got = simulate_candidates(rng, t, m, stats["rejected"], want_curve)
+        got = simulate_candidates(rng, t, m, stats["rejected"], want_curve, fused=fused)
         cands += m
         for kind in (True, False):
             sel = got["closed"] == kind
@@ -207,8 +207,9 @@ def _generate_type(rng, t: int, quota: int, stats: dict, want_curve: bool):
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
-def generate_quota(rng: np.random.Generator, quotas: np.ndarray, want_curve: bool):
-    """Samples of every type by quota (24,), shuffled. -> (arrays dict float64, Stats)."""
+def generate_quota(rng: np.random.Generator, quotas: np.ndarray, want_curve: bool, fused: bool = True):
+    """Samples of every type by quota (24,), shuffled. -> (arrays dict float64, Stats).
+    fused: simulate on the fused kernels (False: the generic one; the same samples)."""
     stats = {"candidates": 0, "valid": 0, "rejected": dict.fromkeys(REASONS, 0),
              "candidates_per_type": np.zeros(N_TYPES, np.int64)}
     empty = {"joints": np.zeros((0, MAX_JOINTS, 2)), "ctrl": np.zeros((0, K_CTRL, 2)),
@@ -219,7 +220,7 @@ def generate_quota(rng: np.random.Generator, quotas: np.ndarray, want_curve: boo
     parts, types = [empty], [np.zeros(0, np.int64)]
     for t in range(N_TYPES):
         if quotas[t]:
-            parts.append(_generate_type(rng, t, int(quotas[t]), stats, want_curve))
+            parts.append(_generate_type(rng, t, int(quotas[t]), stats, want_curve, fused))
             types.append(np.full(int(quotas[t]), t, np.int64))
     keys = parts[0].keys()
     data = {key: np.concatenate([p[key] for p in parts]) for key in keys}
@@ -242,11 +243,14 @@ def _chunk(data: dict, want_curve: bool) -> Chunk:
                  curve=data["curve"].astype(np.float32) if want_curve else None)
 
 
-def sample_chunk(rng: np.random.Generator, n: int, *, curves: bool = False) -> tuple[Chunk, Stats]:
+def sample_chunk(rng: np.random.Generator, n: int, *, curves: bool = False,
+                 fused: bool = True) -> tuple[Chunk, Stats]:
     """n valid training samples (types by a multinomial draw of TYPE_WEIGHTS), shuffled, and
-    the counts of what was sampled and rejected. curves=True also returns the curves."""
+    the counts of what was sampled and rejected. curves=True also returns the curves.
+    fused=False simulates on the generic kernel: the same samples, slower, but one
+    compilation for all 24 types instead of 24 (a first run on a fresh numba cache)."""
     quotas = rng.multinomial(int(n), TYPE_WEIGHTS)
-    data, st = generate_quota(rng, quotas, curves)
+    data, st = generate_quota(rng, quotas, curves, fused)
     return _chunk(data, curves), st
 
 

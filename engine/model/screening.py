@@ -237,11 +237,13 @@ def _postprocess(poses, n_valid, closed, joints, coupler, min_valid, min_rms, li
         reason[i] = _OK
 
 
-def simulate_candidates(rng, t: int, m: int, rejected: dict, want_curve: bool, params=None):
+def simulate_candidates(rng, t: int, m: int, rejected: dict, want_curve: bool, params=None, *,
+                        fused: bool = True):
     """Sample, screen, simulate and post-process m candidates of type t.
 
     Returns dict of arrays for the valid ones: joints (v, 8, 2), ctrl (v, 64, 2), curve
-    (v, 360, 2) when asked for (all float64, canonical), closed, n_valid, start."""
+    (v, 360, 2) when asked for (all float64, canonical), closed, n_valid, start. fused: the
+    type's fused kernel (True) or the generic one (False): the same results bit for bit."""
     name = TYPES[t]
     joints = sample_joints(rng, t, m, params)
     code = screen(t, joints)
@@ -253,7 +255,7 @@ def simulate_candidates(rng, t: int, m: int, rejected: dict, want_curve: bool, p
     ops_c, ops_o = fit_operators(True), fit_operators(False)
     if mm:  # coarse pre-screen
         coarse = simulate_batch(name, joints, COARSE_STEPS, check=False, coupler_only=True,
-                                fused=True)
+                                fused=fused)
         reason = np.empty(mm, np.int64)
         _postprocess(coarse.poses, coarse.n_valid, coarse.closed, joints, 0,
                      MIN_COARSE_VALID, MIN_COARSE_RMS, *COARSE_LIMIT, False, ops_c, ops_o,
@@ -274,7 +276,7 @@ def simulate_candidates(rng, t: int, m: int, rejected: dict, want_curve: bool, p
     if not mm:
         return out
     sim = simulate_batch(name, joints, STEPS, check=False, coupler_only=True,
-                         fused=True)  # pose column 0
+                         fused=fused)  # pose column 0
     reason = np.empty(mm, np.int64)
     cj = np.full((mm, MAX_JOINTS, 2), np.nan)
     curve = np.full((mm, STEPS, 2), np.nan)

@@ -93,7 +93,10 @@ Progress = Callable[[int, int], None]
 
 def build_database(n: int = DEFAULT_N, *, progress: Progress | None = None,
                    chunk: int = CHUNK) -> dict[str, np.ndarray]:
-    """The database's arrays (module doc), deterministic in n; progress(done, n) per chunk."""
+    """The database's arrays (module doc), deterministic in n; progress(done, n) per chunk.
+
+    Simulated on the generic kernel (bit for bit the fused kernels' motions): a build runs
+    once per machine, and compiling the 24 fused kernels takes longer than they save."""
     from engine.model.dataset import chunk_rng, sample_chunk
 
     n = _check_n(n)
@@ -102,7 +105,7 @@ def build_database(n: int = DEFAULT_N, *, progress: Progress | None = None,
         progress(0, n)
     while done < n:
         m = min(int(chunk), n - done)
-        c, _ = sample_chunk(chunk_rng(SEED, i, key=KEY), m)
+        c, _ = sample_chunk(chunk_rng(SEED, i, key=KEY), m, fused=False)  # one kernel to compile
         parts.append(c)
         done += m
         i += 1
