@@ -27,7 +27,8 @@ import engine
 from engine.model.generator import Generator
 from engine.synthesis.pool import CSV_COLUMNS
 from tui.app import STRATEGIES, SmoothSynthApp, with_pick
-from tui.dialogs.export import ConfirmScreen, ExportScreen
+from tui.dialogs.confirm import ConfirmScreen
+from tui.dialogs.export import ExportScreen
 from tui.dialogs.open import OpenScreen, complete_path
 from tui.messages import PoolReady, RunProgress
 from tui.screens.details import DetailsScreen

@@ -35,21 +35,30 @@ class RunProgress(Message):
 
 
 class PoolReady(Message):
-    """A run finished: its synthesized `pool`, its `settings` and its `wall` time (s, the curve
-    load and generator included)."""
+    """A run's pools are ready: `pools` maps 'raw' (the generator's placements, the paper's
+    pipeline) and 'aligned' (every candidate aligned to the target) to a Pool; its `settings`
+    and its `wall` time (s, the curve load and generator included)."""
 
-    def __init__(self, run_id: int, pool, settings: RunSettings, wall: float) -> None:
+    def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float) -> None:
         super().__init__()
         self.run_id = run_id
-        self.pool = pool
+        self.pools = pools
         self.settings = settings
         self.wall = wall
 
 
-class RefineReady(Message):
-    """A refinement finished: the engine's refinement `report` (engine.synthesis.pipeline._refine)."""
+class Refined(Message):
+    """A refinement finished: `part` is the refined candidate's fields (None: no improvement)
+    for the pool `mode` ('raw' or 'aligned'), `parent` the id it started from; `done` of
+    `total` refinements of this batch; `pick`: select it if it scores better (the `r` key)."""
 
-    def __init__(self, run_id: int, report) -> None:
+    def __init__(self, run_id: int, mode: str, parent: int, part: dict | None, done: int,
+                 total: int, pick: bool) -> None:
         super().__init__()
         self.run_id = run_id
-        self.report = report
+        self.mode = mode
+        self.parent = parent
+        self.part = part
+        self.done = done
+        self.total = total
+        self.pick = pick

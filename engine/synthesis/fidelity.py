@@ -30,7 +30,7 @@ from engine.synthesis.alignment import align_batch
 from engine.synthesis.pool import Candidate, Pool, read_only
 from engine.synthesis.refinement import Refinement, refine
 
-__all__ = ["DEFAULT_REFINE", "align_parts", "refine_candidate", "refine_pool", "refine_order"]
+__all__ = ["DEFAULT_REFINE", "align_parts", "refine_candidate", "refine_order", "refine_part", "refine_pool"]
 
 DEFAULT_REFINE = 3
 """Candidates the product refines after each pool (`smoothsynth select`, the TUI)."""
@@ -110,10 +110,10 @@ def _refined_part(pool: Pool, parent: Candidate, r: Refinement, cid: int) -> dic
             "generator": parent.generator, "dtw_raw": parent.dtw_raw, "parent": parent.id}
 
 
-def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
-    """Refine pool.candidates[index] for the pool's weights: (the pool with the refined
-    candidate added and selected again, the new candidate), or (pool, None) when refinement
-    does not lower its score or the mechanism cannot be refined."""
+def refine_part(pool: Pool, index: int) -> dict | None:
+    """Refine pool.candidates[index] for the pool's weights: the refined mechanism as a
+    candidate's fields (id `pool.next_id()`), or None when refinement does not lower its score
+    or the mechanism cannot be refined. The pool itself is not changed."""
     parent = pool.candidates[index]
     dtw_range, loss_range = _ranges(pool)
     try:
@@ -121,12 +121,20 @@ def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
                    steps=pool.steps, alpha=pool.alpha, w_c=pool.weights.w_c, w_s=pool.weights.w_s,
                    dtw_range=dtw_range, loss_range=loss_range)
     except MechanismError:
-        return pool, None
+        return None
     if not (r.improved and math.isfinite(r.dtw) and math.isfinite(r.l_smooth)):
+        return None
+    return _refined_part(pool, parent, r, pool.next_id())
+
+
+def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
+    """Refine pool.candidates[index] (`refine_part`): (the pool with the refined candidate
+    added and selected again, the new candidate), or (pool, None)."""
+    part = refine_part(pool, index)
+    if part is None:
         return pool, None
-    cid = pool.next_id()
-    new = pool.extended([_refined_part(pool, parent, r, cid)])
-    return new, next(c for c in new.candidates if c.id == cid)
+    new = pool.extended([part])
+    return new, next(c for c in new.candidates if c.id == part["id"])
 
 
 def refine_pool(pool: Pool, k: int = DEFAULT_REFINE,

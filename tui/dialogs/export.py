@@ -1,44 +1,24 @@
-"""The export dialog: a CSV path; an existing file is only replaced after a confirmation."""
+"""The export dialog: a path whose extension says what is written (.csv, .json, .svg, .dxf); an
+existing file is only replaced after a confirmation."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import ClassVar
 
-from textual.app import ComposeResult
-from textual.binding import Binding, BindingType
-from textual.containers import Vertical
-from textual.screen import ModalScreen
-from textual.widgets import Footer, Input, Label
+from textual.widgets import Input
 
+from tui.dialogs.confirm import ConfirmScreen
 from tui.dialogs.open import PathDialog
 
-
-class ConfirmScreen(ModalScreen[bool]):
-    """y: True, n / escape: False."""
-
-    BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("y", "dismiss(True)", "overwrite"),
-        Binding("n,escape", "dismiss(False)", "cancel", key_display="n"),
-    ]
-
-    def __init__(self, question: str) -> None:
-        super().__init__()
-        self.question = question
-
-    def compose(self) -> ComposeResult:
-        with Vertical(id="confirm", classes="dialog"):
-            yield Label(self.question)
-            yield Label("y: overwrite   n / escape: cancel", classes="hint")
-        yield Footer(compact=True)
+EXTENSIONS = (".csv", ".json", ".svg", ".dxf")
 
 
 class ExportScreen(PathDialog):
     """Dismisses with the path to write (confirmed if it exists), or None."""
 
-    NAME, TITLE = "export", "export CSV"
-    PROMPT = "Export every candidate (the README's CSV columns) to:"
+    NAME, TITLE = "export", "export"
+    PROMPT = ".csv / .json: every candidate; .svg / .dxf: a drawing of the selected linkage. Write to:"
     HINT = "enter: write   escape: cancel"
 
     def __init__(self, default: Path) -> None:
@@ -55,6 +35,9 @@ class ExportScreen(PathDialog):
             self.show_error("enter a file name")
             return
         path = Path(os.path.expanduser(text))
+        if path.suffix.lower() not in EXTENSIONS:
+            self.show_error(f"{path.name}: end it with {', '.join(EXTENSIONS)}")
+            return
         if path.is_dir():
             self.show_error(f"{path}: is a folder")
             return

@@ -1,5 +1,6 @@
 """The details view of one candidate: type, joints, link lengths, DSL, every metric, the
-transmission angle, and the refinement (when `r` refined this candidate)."""
+transmission angle, its generator, its placement before alignment, and for a refined
+candidate the one it started from."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ def _num(v) -> str:
     return "-" if v is None else f"{v:.6g}"
 
 
-def describe(cand, pool, refinement=None) -> Group:
+def describe(cand, pool) -> Group:
     """A rich renderable with everything about `cand` (a Candidate of `pool`)."""
     topo = cand.mechanism.topology
     head = Table.grid(padding=(0, 2))
@@ -37,6 +38,9 @@ def describe(cand, pool, refinement=None) -> Group:
     mark = "selected" if cand.selected else ("Pareto-optimal" if cand.pareto else "")
     head.add_row("candidate", f"#{cand.id} {mark}")
     head.add_row("strategy", f"{cand.strategy} {fmt_params(cand.params)}")
+    head.add_row("generator", cand.generator)
+    if pool.aligned and cand.dtw_raw is not None:
+        head.add_row("aligned", f"DTW {cand.dtw_raw:.6g} where the generator put it, {cand.dtw:.6g} here")
     head.add_row("type", f"{cand.mech_type} ({topo.n_joints} joints)")
     head.add_row("closed path", "yes (full crank turn)" if cand.closed else "no (the crank rocks)")
     head.add_row("weights", f"w_c {pool.weights.w_c:g}, w_s {pool.weights.w_s:g}, alpha {pool.alpha:g}")
@@ -62,22 +66,15 @@ def describe(cand, pool, refinement=None) -> Group:
         links.add_row(f"{a}-{b}", f"{length:.6g}")
 
     parts = [head, Text(""), metrics, Text(""), joints, Text(""), links]
-    if refinement is not None:
-        b, a = refinement["before"], refinement["after"]
-        ref = Table(title=f"refinement ({refinement['method']}, {refinement['n_evals']} evaluations)",
-                    title_justify="left", box=None)
-        for col in ("", "before", "after"):
+    parent = next((c for c in pool.candidates if c.id == cand.parent), None)
+    if parent is not None:
+        ref = Table(title=f"refined from #{parent.id} (least squares)", title_justify="left", box=None)
+        for col in ("", f"#{parent.id}", f"#{cand.id}"):
             ref.add_column(col, justify="right")
         for key in ("score", "dtw", "l_smooth", "cv_s", "j_hat"):
-            ref.add_row(key, _num(b[key]), _num(a[key]))
-        parts += [Text(""), ref, Text("refined DSL: " + _dsl(a["mechanism"]), overflow="fold")]
+            ref.add_row(key, _num(getattr(parent, key)), _num(getattr(cand, key)))
+        parts += [Text(""), ref]
     return Group(*parts)
-
-
-def _dsl(mech) -> str:
-    from engine.kinematics.mechanism import format_dsl
-
-    return format_dsl(mech)
 
 
 class DetailsScreen(ModalScreen):
@@ -85,13 +82,13 @@ class DetailsScreen(ModalScreen):
 
     BINDINGS: ClassVar[list[BindingType]] = [Binding("escape,enter", "dismiss", "close", key_display="esc")]
 
-    def __init__(self, cand, pool, refinement=None) -> None:
+    def __init__(self, cand, pool) -> None:
         super().__init__()
-        self.cand, self.pool, self.refinement = cand, pool, refinement
+        self.cand, self.pool = cand, pool
 
     def compose(self) -> ComposeResult:
         with VerticalScroll(id="details", classes="dialog"):
-            yield Static(describe(self.cand, self.pool, self.refinement), id="details-body")
+            yield Static(describe(self.cand, self.pool), id="details-body")
         yield Footer(compact=True)
 
     def on_mount(self) -> None:

@@ -22,12 +22,13 @@ from tui.widgets.fast_table import Cell, FastTable
 # (key, label, numeric); numeric columns are right-aligned
 COLUMNS = (
     ("sel", "sel", False), ("rank", "rank", True), ("id", "id", True), ("dtw", "DTW", True),
-    ("l_smooth", "L_smooth", True), ("score", "score", True), ("pareto", "P", False),
-    ("type", "type", False), ("cv_s", "CV_s", True), ("j_hat", "J_hat", True),
-    ("strategy", "strategy", False), ("params", "grid point", False),
+    ("dtw_raw", "raw", True), ("l_smooth", "L_smooth", True), ("score", "score", True),
+    ("pareto", "P", False), ("type", "type", False), ("cv_s", "CV_s", True), ("j_hat", "J_hat", True),
+    ("strategy", "strategy", False), ("params", "grid point", False), ("generator", "gen", False),
 )
 """(key, label, numeric): the most telling first, so a narrow terminal shows them; numeric
-columns are right-aligned."""
+columns are right-aligned. 'raw' is the DTW where the generator put the candidate (blank when
+the pool is not aligned); a refined candidate's grid point names its parent."""
 SORTABLE = tuple(k for k, _, _ in COLUMNS)
 # the columns a re-weighting changes (the others are fixed per pool)
 CHANGING = ("sel", "rank", "l_smooth", "score", "pareto")
@@ -74,6 +75,7 @@ class CandidateTable(FastTable):
         self._values: dict[int, dict[str, object]] = {}  # id -> sortable values
         self._texts: dict[int, dict[str, str]] = {}  # id -> shown texts
         self._bold: dict[int, bool] = {}
+        self._aligned = False
 
     def on_mount(self) -> None:
         for key, label, numeric in COLUMNS:
@@ -95,7 +97,12 @@ class CandidateTable(FastTable):
             elif k == "strategy":
                 v, txt = c.strategy, c.strategy
             elif k == "params":
-                v, txt = c.id, fmt_params(c.params)
+                v, txt = c.id, (f"from #{c.parent}" if c.parent is not None else fmt_params(c.params))
+            elif k == "generator":
+                v, txt = c.generator, c.generator
+            elif k == "dtw_raw":
+                v = c.dtw if c.dtw_raw is None else c.dtw_raw
+                txt = f"{v:.4g}" if self._aligned else ""
             elif k == "type":
                 v, txt = c.mech_type, c.mech_type
             elif k == "pareto":
@@ -112,6 +119,8 @@ class CandidateTable(FastTable):
     def show(self, pool, pick: int | None = None, *, new: bool = False) -> None:
         """Fill the table from `pool` (new=True: another pool) or update the changing cells."""
         rk = ranks(pool)
+        if self._aligned != pool.aligned:
+            new, self._aligned = True, pool.aligned
         if new or self._pool is None or len(self._values) != len(pool):
             self.clear()
             self._values, self._texts, self._bold = {}, {}, {}
