@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -71,6 +72,33 @@ class Mechanism:
         return float(np.max(np.hypot(*(self.joints - self.joints[0]).T)))
 
 
+@lru_cache(maxsize=None)
+def coincidence_pairs(mech_type: str) -> np.ndarray:
+    """(k, 2) int64, read-only: the joint pairs of `mech_type` that must not coincide.
+
+    In checking order: the two ground pivots (0, 2), every pair of given joints that share a
+    link, and for the slider types the slot's ends (2, 3). Raises KeyError for an unknown type.
+    """
+    topo = get_topology(mech_type)
+    pairs = [(0, 2)]
+    for link in topo.links:
+        given = [j for j in link if j < topo.n_joints]
+        pairs += [(a, b) for i, a in enumerate(given) for b in given[i + 1:]]
+    if topo.kind != "revolute":
+        pairs.append((2, 3))
+    out = np.array(pairs, np.int64).reshape(-1, 2)
+    out.setflags(write=False)
+    return out
+
+
+def coincidence_tolerance(joints: np.ndarray) -> np.ndarray:
+    """Distance (user units) at or below which two joints coincide: 1e-9 x max(1, max |joint|).
+
+    joints: (..., n, 2) float64; returns (...) float64 (one tolerance per mechanism).
+    """
+    return 1e-9 * np.maximum(1.0, np.max(np.abs(joints), axis=(-2, -1)))
+
+
 def validate(mech_type: str, joints: np.ndarray) -> None:
     """Raise MechanismError unless `joints` (n, 2) is a valid pose of `mech_type`."""
     if mech_type not in TYPES:
@@ -83,17 +111,30 @@ def validate(mech_type: str, joints: np.ndarray) -> None:
     if not np.all(np.isfinite(joints)):
         bad = int(np.argwhere(~np.isfinite(joints))[0, 0])
         raise MechanismError(f"{mech_type}: joint {bad} is not finite")
-    scale = max(1.0, float(np.max(np.abs(joints))))
-    tol = 1e-9 * scale
-    pairs = [(0, 2)]
-    for link in topo.links:
-        given = [j for j in link if j < topo.n_joints]
-        pairs += [(a, b) for i, a in enumerate(given) for b in given[i + 1:]]
-    if topo.kind != "revolute":
-        pairs.append((2, 3))
-    for a, b in pairs:
+    tol = float(coincidence_tolerance(joints))
+    for a, b in coincidence_pairs(mech_type):
         if np.hypot(*(joints[a] - joints[b])) <= tol:
             raise MechanismError(f"{mech_type}: joints {a} and {b} coincide (zero-length link)")
+
+
+def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
+    """(N,) bool: which rows of joints (N, ...) pass `validate` (the same rules, vectorized).
+
+    Every row fails for an unknown type or when a row is not (n_joints, 2); otherwise a row
+    fails when a value is not finite or two joints of `coincidence_pairs` coincide.
+    """
+    joints = np.asarray(joints)
+    n_rows = joints.shape[0]
+    if mech_type not in TYPES:
+        return np.zeros(n_rows, bool)
+    if joints.ndim != 3 or joints.shape[1:] != (get_topology(mech_type).n_joints, 2):
+        return np.zeros(n_rows, bool)
+    finite = np.isfinite(joints).all(axis=(1, 2))
+    clean = np.where(finite[:, None, None], joints, 0.0)  # no inf - inf warnings below
+    pairs = coincidence_pairs(mech_type)
+    delta = clean[:, pairs[:, 0]] - clean[:, pairs[:, 1]]  # (N, k, 2)
+    apart = np.hypot(delta[..., 0], delta[..., 1]) > coincidence_tolerance(clean)[:, None]
+    return finite & apart.all(axis=1)
 
 
 def dsl_frame(joints: np.ndarray) -> np.ndarray:

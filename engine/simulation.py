@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from engine.kinematics import simulate_many
-from engine.mechanism import Mechanism, MechanismError, validate
+from engine.mechanism import Mechanism, MechanismError, valid_mask, validate
 from engine.topologies import get_plan, get_topology
 
 
@@ -133,18 +133,6 @@ def simulate(mech_type: str | Mechanism, joints: np.ndarray | None = None, steps
     return Motion(mech_type, poses[:nv].copy(), angles, bool(closed))
 
 
-def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
-    """(N,) bool: which rows of joints (N, n, 2) pass `engine.mechanism.validate`."""
-    ok = np.zeros(joints.shape[0], bool)
-    for i in range(joints.shape[0]):
-        try:
-            validate(mech_type, joints[i])
-            ok[i] = True
-        except MechanismError:
-            pass
-    return ok
-
-
 def _fused_kernel(mech_type: str):
     """The type's fused kernel; the module loads on first use."""
     from engine.kinematics_generated import KERNELS
@@ -158,8 +146,8 @@ def simulate_batch(mech_type: str, joints: np.ndarray, steps: int = 360, *,
     """Simulate N mechanisms of one type in one parallel numba call.
 
     joints: (N, n, 2) float64, user units. Rows that fail validation get n_valid 0 (no
-    exception). check=False skips the per-row validation (the caller guarantees distinct,
-    finite joints), which matters for data generation. coupler_only=True records only the
+    exception; the rules of `engine.mechanism.validate`, vectorized). check=False checks only
+    finiteness (the caller guarantees distinct joints). coupler_only=True records only the
     coupler joint (a fifth of the output for a four-bar: faster when only paths are needed).
     fused: run the type's fused kernel (True), the generic one (False), or choose by batch
     size (None: fused from FUSED_MIN_BATCH rows); the results are identical.

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 import engine
 from engine.mechanism import (DSL_BINS, Mechanism, MechanismError, dequantize, dsl_frame,
-                              format_dsl, parse_dsl, parse_dsl_bins, quantize)
+                              format_dsl, parse_dsl, parse_dsl_bins, quantize, valid_mask,
+                              validate)
 from engine.topologies import get_plan, get_topology
 
 
@@ -51,6 +53,89 @@ def test_validation():
         Mechanism("RRRR", bad)
     lengths = m.link_lengths()
     assert lengths[(0, 1)] == pytest.approx(0.3)
+
+
+def _rule_per_row(mech_type, joints):
+    """(N,) bool: which rows `validate` accepts, one call per row."""
+    ok = np.zeros(len(joints), bool)
+    for i, row in enumerate(joints):
+        try:
+            validate(mech_type, np.asarray(row))
+            ok[i] = True
+        except MechanismError:
+            pass
+    return ok
+
+
+def _rule_brute_force(mech_type, joints):
+    """(N,) bool from the incidence matrix: finite, and no two joints of a moving link, nor the
+    ground pivots 0 and 2 (nor a slider's slot ends 2 and 3), within 1e-9 max(1, max|x|)."""
+    topo = get_topology(mech_type)
+    n = topo.n_joints
+    rows = [[j for j in range(len(r)) if r[j] and j < n] for r in topo.incidence[1:]]
+    ok = np.zeros(len(joints), bool)
+    for i, row in enumerate(joints):
+        if not np.isfinite(row).all():
+            continue
+        tol = 1e-9 * max(1.0, max(abs(float(v)) for v in row.ravel()))
+        ok[i] = True
+        for a in range(n):
+            for b in range(a + 1, n):
+                tied = any(a in r and b in r for r in rows) or (a, b) == (0, 2) or (
+                    topo.kind != "revolute" and (a, b) == (2, 3))
+                if tied and np.hypot(*(row[a] - row[b])) <= tol:
+                    ok[i] = False
+    return ok
+
+
+def _random_rows(mech_type, rng, count=300):
+    """Random poses (count, n, 2) at scales 1e-3..1e4, a third left valid, the rest broken:
+    NaN or inf at a random place, or two random joints moved together (exactly, or within a
+    fraction or a small multiple of the coincidence tolerance)."""
+    n = get_topology(mech_type).n_joints
+    scale = 10.0 ** rng.uniform(-3, 4, (count, 1, 1))
+    joints = rng.uniform(-1, 1, (count, n, 2)) * scale
+    for i in range(count):
+        kind = rng.integers(0, 6)
+        a, b = rng.choice(n, 2, replace=False)
+        tol = 1e-9 * max(1.0, np.abs(joints[i]).max())
+        if kind == 1:
+            joints[i, a, rng.integers(2)] = rng.choice([np.nan, np.inf, -np.inf])
+        elif kind == 2:
+            joints[i, b] = joints[i, a]
+        elif kind in (3, 4):
+            offset = tol * rng.choice([0.3, 0.99, 1.01, 3.0])
+            joints[i, b] = joints[i, a] + offset * np.array([np.cos(a), np.sin(a)])
+    return joints
+
+
+@pytest.mark.parametrize("mech_type", engine.TYPES)
+def test_valid_mask_is_the_per_row_rule(mech_type):
+    rng = np.random.default_rng(sum(map(ord, mech_type)))
+    joints = _random_rows(mech_type, rng)
+    mask = valid_mask(mech_type, joints)
+    assert mask.dtype == bool and mask.shape == (len(joints),)
+    np.testing.assert_array_equal(mask, _rule_per_row(mech_type, joints))
+    np.testing.assert_array_equal(mask, _rule_brute_force(mech_type, joints))
+    assert 0.2 < mask.mean() < 0.8  # both outcomes are exercised
+    n = joints.shape[1]
+    for bad in (joints[:, :-1], np.concatenate([joints, joints[:, :1]], 1),
+                np.concatenate([joints, joints[..., :1]], 2), joints[..., 0], joints[:, 0]):
+        assert not valid_mask(mech_type, bad).any()
+        assert not _rule_per_row(mech_type, bad).any()
+    assert not valid_mask("NOPE", joints).any()
+    assert valid_mask(mech_type, np.zeros((0, n, 2))).shape == (0,)
+
+
+@settings(max_examples=60, deadline=None)
+@given(mech_type=st.sampled_from(engine.TYPES), data=st.data())
+def test_valid_mask_property(mech_type, data):
+    n = get_topology(mech_type).n_joints
+    values = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.sampled_from(
+        [0.0, 1.0, -1.0, 1e-10])
+    joints = data.draw(hnp.arrays(np.float64, (data.draw(st.integers(0, 6)), n, 2),
+                                  elements=values))
+    np.testing.assert_array_equal(valid_mask(mech_type, joints), _rule_per_row(mech_type, joints))
 
 
 def test_dsl_known_string():
