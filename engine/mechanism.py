@@ -130,11 +130,15 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
     if joints.ndim != 3 or joints.shape[1:] != (get_topology(mech_type).n_joints, 2):
         return np.zeros(n_rows, bool)
     finite = np.isfinite(joints).all(axis=(1, 2))
-    clean = np.where(finite[:, None, None], joints, 0.0)  # no inf - inf warnings below
-    pairs = coincidence_pairs(mech_type)
-    delta = clean[:, pairs[:, 0]] - clean[:, pairs[:, 1]]  # (N, k, 2)
-    apart = np.hypot(delta[..., 0], delta[..., 1]) > coincidence_tolerance(clean)[:, None]
-    return finite & apart.all(axis=1)
+    # zeros in non-finite rows (they fail anyway): no inf - inf warnings below
+    clean = joints if finite.all() else np.where(finite[:, None, None], joints, 0.0)
+    tol = coincidence_tolerance(clean)
+    ok = finite.copy()
+    with np.errstate(over="ignore"):  # an overflowing distance is inf: apart
+        for a, b in coincidence_pairs(mech_type):  # a loop over pairs, each over all rows
+            dx, dy = clean[:, a, 0] - clean[:, b, 0], clean[:, a, 1] - clean[:, b, 1]
+            ok &= np.hypot(dx, dy) > tol
+    return ok
 
 
 def dsl_frame(joints: np.ndarray) -> np.ndarray:
