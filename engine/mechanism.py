@@ -111,10 +111,13 @@ def validate(mech_type: str, joints: np.ndarray) -> None:
     if not np.all(np.isfinite(joints)):
         bad = int(np.argwhere(~np.isfinite(joints))[0, 0])
         raise MechanismError(f"{mech_type}: joint {bad} is not finite")
-    tol = float(coincidence_tolerance(joints))
-    for a, b in coincidence_pairs(mech_type):
-        if np.hypot(*(joints[a] - joints[b])) <= tol:
-            raise MechanismError(f"{mech_type}: joints {a} and {b} coincide (zero-length link)")
+    pairs = coincidence_pairs(mech_type)
+    delta = joints[pairs[:, 0]] - joints[pairs[:, 1]]
+    with np.errstate(over="ignore"):  # an overflowing distance is inf: apart
+        close = np.flatnonzero(np.hypot(delta[:, 0], delta[:, 1]) <= coincidence_tolerance(joints))
+    if close.size:  # the first pair in checking order names the error
+        a, b = (int(v) for v in pairs[close[0]])
+        raise MechanismError(f"{mech_type}: joints {a} and {b} coincide (zero-length link)")
 
 
 def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:

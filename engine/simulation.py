@@ -121,11 +121,12 @@ def simulate(mech_type: str | Mechanism, joints: np.ndarray | None = None, steps
     Raises MechanismError for invalid joints. A mechanism that cannot move returns a Motion
     with only its initial pose (`moves` False).
     """
-    if isinstance(mech_type, Mechanism):
-        mech_type, joints = mech_type.mech_type, mech_type.joints
     steps = _check_steps(steps)
-    joints = np.asarray(joints, dtype=np.float64)
-    validate(mech_type, joints)
+    if isinstance(mech_type, Mechanism):  # validated when it was constructed
+        mech_type, joints = mech_type.mech_type, mech_type.joints
+    else:
+        joints = np.asarray(joints, dtype=np.float64)
+        validate(mech_type, joints)
     batch = simulate_batch(mech_type, joints[None], steps, check=False)
     nv, nb, closed = int(batch.n_valid[0]), int(batch.n_backward[0]), bool(batch.closed[0])
     poses = batch.poses[0]

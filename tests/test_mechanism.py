@@ -88,6 +88,32 @@ def _rule_brute_force(mech_type, joints):
     return ok
 
 
+def _message_pair_by_pair(mech_type, joints):
+    """validate's message as its per-pair loop wrote it before it was vectorized ('' if valid)."""
+    topo = get_topology(mech_type)
+    if not np.all(np.isfinite(joints)):
+        return f"{mech_type}: joint {int(np.argwhere(~np.isfinite(joints))[0, 0])} is not finite"
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(joints))))
+    pairs = [(0, 2)]
+    for link in topo.links:
+        given = [j for j in link if j < topo.n_joints]
+        pairs += [(a, b) for i, a in enumerate(given) for b in given[i + 1:]]
+    if topo.kind != "revolute":
+        pairs.append((2, 3))
+    for a, b in pairs:
+        if np.hypot(*(joints[a] - joints[b])) <= tol:
+            return f"{mech_type}: joints {a} and {b} coincide (zero-length link)"
+    return ""
+
+
+def _message(mech_type, joints):
+    try:
+        validate(mech_type, joints)
+    except MechanismError as exc:
+        return str(exc)
+    return ""
+
+
 def _random_rows(mech_type, rng, count=300):
     """Random poses (count, n, 2) at scales 1e-3..1e4, a third left valid, the rest broken:
     NaN or inf at a random place, or two random joints moved together (exactly, or within a
@@ -118,6 +144,12 @@ def test_valid_mask_is_the_per_row_rule(mech_type):
     np.testing.assert_array_equal(mask, _rule_per_row(mech_type, joints))
     np.testing.assert_array_equal(mask, _rule_brute_force(mech_type, joints))
     assert 0.2 < mask.mean() < 0.8  # both outcomes are exercised
+    for row in joints:
+        assert _message(mech_type, row) == _message_pair_by_pair(mech_type, row)
+    several = joints[mask][0].copy()  # two pairs coincide at once: the first one is named
+    several[1] = several[0]
+    several[-1] = several[-2]
+    assert _message(mech_type, several) == _message_pair_by_pair(mech_type, several) != ""
     n = joints.shape[1]
     for bad in (joints[:, :-1], np.concatenate([joints, joints[:, :1]], 1),
                 np.concatenate([joints, joints[..., :1]], 2), joints[..., 0], joints[:, 0]):
