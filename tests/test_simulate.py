@@ -101,6 +101,21 @@ def test_batch_equals_single(ref):
         assert np.all(np.isnan(batch.poses[k, m.n_valid:]))
 
 
+@pytest.mark.parametrize("name", ["RRRR", "RRRP", "RRPR", "Watt1T1A1", "Steph2T1A1", "Steph3T2A2"])
+def test_single_equals_its_row_of_a_batch(ref, name):
+    """A batch under 32 runs one block of that many lanes: the rows match a 40-row batch's."""
+    idx = [i for i in range(139) if ref["type"][i] == name]
+    joints = np.stack([_case(ref, i)[1] for i in idx] * (40 // len(idx) + 1))[:40]
+    big = simulate_batch(name, joints, fused=False)
+    for k in range(len(idx)):
+        single = simulate(name, joints[k])
+        np.testing.assert_array_equal(big.motion(k).poses, single.poses)
+        np.testing.assert_array_equal(big.motion(k).crank_angles, single.crank_angles)
+    few = simulate_batch(name, joints[:3], fused=False)
+    np.testing.assert_array_equal(few.poses, big.poses[:3])
+    np.testing.assert_array_equal(few.n_valid, big.n_valid[:3])
+
+
 def test_steps_parameter():
     joints = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
     m = simulate("RRRR", joints, steps=90)
