@@ -1,8 +1,11 @@
-"""End-to-end pool timing: generate, simulate, score, select (combined, 112 candidates), and
-Pool.reweight, with the shipped model and the retrieval generator, after a warm-up call.
+"""End-to-end pool timing: generate, simulate, score, select (combined, 112 candidates; dense,
+224), and Pool.reweight, with the shipped model and the retrieval generator, after a warm-up
+call: `engine.synthesize` with default arguments but the strategy and generator, median of
+repeats, and the median of each stage's time from `Pool.timings` (map: decoded rows to user
+units and validation; simulate; score: DTW, smoothness, extra metrics, Mechanism values).
 
 Peer: none exists for this pipeline; the figure is compared with the issue's 1.0 s budget.
-Run: python bench/bench_pipeline.py
+Run: python bench/bench_pipeline.py [GENERATOR ...]   (default: model retrieval)
 """
 
 from __future__ import annotations
@@ -21,29 +24,35 @@ import numpy as np  # noqa: E402
 import engine  # noqa: E402
 
 
-def _best(fn, repeat: int) -> float:
-    best = np.inf
+STAGES = ("decode", "map", "simulate", "score")
+
+
+def _median(fn, repeat: int) -> float:
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def main() -> None:
     print(f"{'curve':28s} {'generator':10s} {'strategy':9s} {'cands':>5s} {'pool s':>7s} "
-          f"{'reweight ms':>11s}")
+          + " ".join(f"{name + ' ms':>11s}" for name in STAGES) + f" {'reweight ms':>11s}")
     for name in ("fourbar_crank_rocker.csv", "open_arc_mm.csv"):
         curve = engine.load_curve(ROOT / "sample_curves" / name)
-        for gen in ("model", "retrieval"):
+        for gen in sys.argv[1:] or ("model", "retrieval"):
             for strategy in ("combined", "dense"):
                 engine.synthesize(curve, strategy=strategy, generator=gen, seed=0)  # warm-up
-                pool = engine.synthesize(curve, strategy=strategy, generator=gen, seed=1)
-                t = _best(lambda: engine.synthesize(curve, strategy=strategy, generator=gen,
-                                                    seed=1), 3)
-                rw = _best(lambda: pool.reweight(preset="smooth", alpha=0.3), 20)
+                pools = []
+                total = _median(lambda: pools.append(engine.synthesize(
+                    curve, strategy=strategy, generator=gen, seed=1)), 5)
+                stages = [np.median([p.timings[k] for p in pools]) * 1e3 for k in STAGES]
+                pool = pools[0]
+                rw = _median(lambda: pool.reweight(preset="smooth", alpha=0.3), 20)
                 print(f"{name:28s} {gen:10s} {strategy:9s} {len(pool.candidates):5d} "
-                      f"{t:7.3f} {rw * 1e3:11.2f}")
+                      f"{total:7.3f} " + " ".join(f"{v:11.2f}" for v in stages)
+                      + f" {rw * 1e3:11.2f}")
 
 
 if __name__ == "__main__":
