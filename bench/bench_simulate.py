@@ -23,6 +23,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from engine.mechanism import Mechanism
 from engine.simulation import simulate, simulate_batch
 
 if str(Path(__file__).resolve().parent) not in sys.path:  # for bench/peer_pylinkage.py
@@ -145,6 +146,11 @@ def main() -> None:
     (w, c), (py_w, py_c) = ((a / SINGLE * 1e6, b / SINGLE * 1e6) for a, b in sec.values())
     print(f"{'RRRR':10s} {1:6d} {1:3d} {w:8.2f} {c:8.2f} {py_w / w:8.1f} {py_c / c:8.1f}"
           f"   simulate(type, joints): one mechanism per call, {SINGLE} calls")
+    for name, joints in (("RRRR", singles), ("Watt1T1A1", six[:SINGLE])):
+        sec, _ = median_runs({"mech": lambda: [Mechanism(name, j) for j in joints]}, REPEAT)
+        w, c = (v / SINGLE * 1e6 for v in sec["mech"])
+        print(f"{name:10s} {1:6d} {1:3d} {w:8.2f} {c:8.2f} {'':>8s} {'':>8s}"
+              f"   Mechanism(type, joints): one validated mechanism per call, {SINGLE} calls")
     for name, joints in (("Watt1T1A1", six), ("Steph2T1A1", newton)):
         sec, first = median_runs(_contenders(name, joints), REPEAT, keep=_keep)
         assert first["default 1"][1].mean() > 0.9, "benchmark mechanisms should turn fully"
