@@ -28,8 +28,10 @@ DEFAULT_PRESET = "balanced"
 GENERATORS = ("model", "retrieval", "hybrid")
 """Mechanism generators: the trained Transformer, the retrieval database, both in one pool."""
 
-DEFAULT_GENERATOR = "model"
-"""The product's generator (the CLI's and the TUI's default)."""
+DEFAULT_GENERATOR = "hybrid"
+"""The product's generator (the CLI's, the TUI's and the study's default): the one whose curve
+pick has the lowest median DTW after alignment and refinement on the tuning split
+(`engine.evaluation.choose_generator`, record in engine/data/generator_choice.json)."""
 
 DTW_MODES = ("plain", "invariant")
 """DTW as the paper (ends pinned), or minimized over start shifts and directions."""

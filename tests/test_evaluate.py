@@ -297,3 +297,18 @@ def test_cli_evaluate_and_figures(study, model_file, tmp_path, capsys):
     if "retrieval" not in GENERATORS:
         assert main([*args, "--generator", "retrieval"]) == 2
         assert "not available" in capsys.readouterr().err
+
+
+def test_product_default_generator_is_the_tuning_splits_choice():
+    """The default generator is what engine.evaluation.choose_generator chose on the tuning
+    split (its record is committed); never a validation-set choice."""
+    from engine.evaluation.choose_generator import OUT
+    from engine.options import DEFAULT_GENERATOR, GENERATORS
+
+    record = json.loads(OUT.read_text())
+    assert record["split"] == "tune" and record["n"] >= 100
+    medians = {g: r["median_curve_dtw"] for g, r in record["generators"].items()}
+    assert set(medians) == set(GENERATORS)
+    assert record["choice"] == min(medians, key=medians.get) == DEFAULT_GENERATOR
+    for g, r in record["generators"].items():
+        assert r["median_curve_dtw"] == pytest.approx(float(np.median(r["curve_dtw"])))

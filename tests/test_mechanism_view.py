@@ -173,7 +173,7 @@ async def _loaded(app, pilot) -> None:
 
 def drive(scenario, size=(120, 40)):
     async def main():
-        app = SmoothSynthApp(CURVE, generator=StandInGenerator(), seed=0)
+        app = SmoothSynthApp(CURVE, generator=StandInGenerator(), seed=0, refine=0)
         async with app.run_test(size=size) as pilot:
             await _loaded(app, pilot)
             return app, await scenario(app, pilot)

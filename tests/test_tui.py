@@ -18,6 +18,7 @@ import io
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from textual.geometry import Region
 from textual.widgets import Footer, Input
@@ -75,7 +76,7 @@ async def _settle(app, pilot, timeout: float = TIMEOUT) -> None:
     """Wait until no run is in flight and the screen is idle."""
     t0 = time.monotonic()
     await pilot.pause()
-    while app.running:
+    while app.running or app.refining:
         if time.monotonic() - t0 > timeout:
             raise AssertionError("the engine run did not finish")
         await pilot.pause(0.05)
@@ -97,6 +98,8 @@ def _notes(app) -> list[tuple[str, str]]:
 
 def drive(scenario, *, size=(120, 40), curve=CURVE, generator=GEN, hook=None, **kw):
     """Run `scenario(app, pilot, notes)` on a fresh app whose first run has finished."""
+
+    kw.setdefault("refine", 0)  # the pool as synthesize makes it; refinement has its own tests
 
     async def main():
         app = SmoothSynthApp(curve, generator=generator, **kw)
@@ -143,7 +146,7 @@ def test_first_run_fills_every_view():
 
 def test_preset_keys_reselect_from_the_cached_pool():
     async def scenario(app, pilot, notes):
-        base = app.base_pool
+        base = app.base_pools["aligned"]
         seen = []
         for key, name in (("3", "smooth"), ("1", "curve"), ("2", "balanced")):
             t0, c0 = time.perf_counter(), time.thread_time()
@@ -155,7 +158,7 @@ def test_preset_keys_reselect_from_the_cached_pool():
         return base, seen
 
     app, (base, seen) = drive(scenario)
-    assert app.base_pool is base  # no new run
+    assert app.base_pools["aligned"] is base  # no new run
     for name, preset, w_c, pool_wc, sel, hid, wall, cpu, resel in seen:
         assert preset == name and w_c == pool_wc == engine.PRESETS[name]
         assert sel == _expected(preset=name).selected.id == hid  # the cursor follows the selection
@@ -417,24 +420,59 @@ def test_details_lists_every_metric():
         assert needle in text
 
 
-def test_refine_key_refines_the_selection_in_the_worker():
-    progress = []
-
-    def hook(message):
-        if isinstance(message, RunProgress):
-            progress.append(message.text)
-
+def test_refine_key_adds_a_refined_row_and_picks_it_when_better():
     async def scenario(app, pilot, notes):
+        table = app.screen.query_one(CandidateTable)
+        start = app.highlighted
+        before = {c.id: c.score for c in app.pool.candidates}
         await pilot.press("r")
         await _settle(app, pilot)
-        return list(notes)
+        return start, before, table.row_count, list(notes)
 
-    app, notes = drive(scenario, hook=hook)
-    r = app.refinement
-    assert f"refining #{app.pool.selected.id}" in progress
-    assert r is not None and r["candidate_id"] == app.pool.selected.id
-    assert r["after"]["score"] <= r["before"]["score"]
-    assert any("refined" in text or "no improvement" in text for _, text in notes)
+    app, (start, before, rows, notes) = drive(scenario)
+    refined = [c for c in app.pool.candidates if c.strategy == "refined"]
+    if not refined:  # refinement found nothing better: said so, nothing added
+        assert any("no better mechanism" in text for _, text in notes)
+        return
+    (new,) = refined
+    assert new.parent == start and rows == len(app.pool) == len(before) + 1
+    assert any(f"#{start} -> #{new.id}" in text for _, text in notes)
+    parent = next(c for c in app.pool.candidates if c.id == start)
+    assert (app.user_pick == new.id) == (new.score < parent.score)
+    again = engine.simulate(new.mechanism)  # the row's mechanism traces the row's path
+    np.testing.assert_allclose(again.coupler, new.trajectory, atol=1e-9)
+
+
+def test_background_refinement_rows_appear_with_progress():
+    statuses = []
+
+    async def scenario(app, pilot, notes):
+        statuses.append(app.refining)
+        await _settle(app, pilot)
+        statuses.append(str(app.screen.query_one("#status").render()))
+        return len([c for c in app.pool.candidates if c.strategy == "refined"])
+
+    app, n_refined = drive(scenario, refine=3)
+    base = _expected()
+    assert len(app.pool) == len(base) + n_refined and n_refined <= 3
+    parents = [c.parent for c in app.pool.candidates if c.strategy == "refined"]
+    assert len(set(parents)) == len(parents)
+    assert app.refining == "" and "refining" not in statuses[-1]
+
+
+def test_align_key_shows_the_raw_pool():
+    async def scenario(app, pilot, notes):
+        aligned = app.pool
+        await pilot.press("a")
+        raw = app.pool
+        await pilot.press("a")
+        return aligned, raw, app.pool
+
+    app, (aligned, raw, back) = drive(scenario)
+    ref_raw = engine.synthesize(CURVE, generator=GEN, seed=0, align=False)
+    assert aligned.aligned and not raw.aligned and back.aligned
+    assert list(raw.dtw) == list(ref_raw.dtw) and list(aligned.dtw) == list(_expected().dtw)
+    assert all(c.dtw <= c.dtw_raw for c in aligned.candidates)
 
 
 def test_sorting_by_key_and_header_keeps_the_selection_under_the_cursor():

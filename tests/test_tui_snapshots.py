@@ -38,7 +38,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 def app(monkeypatch) -> SmoothSynthApp:
     """The app on the sample curve with the model-free stand-in generator, in colour."""
     monkeypatch.delenv("NO_COLOR", raising=False)
-    return SmoothSynthApp(CURVE, generator=StandInGenerator(), seed=0)
+    return SmoothSynthApp(CURVE, generator=StandInGenerator(), seed=0, refine=0)
 
 
 async def loaded(pilot) -> None:

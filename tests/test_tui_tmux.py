@@ -23,6 +23,8 @@ import uuid
 from pathlib import Path
 
 import pytest
+import ezdxf
+import numpy as np
 import torch
 
 import engine
@@ -85,14 +87,14 @@ def _command(model: Path, rc: Path) -> str:
     env = (f"SMOOTHSYNTH_MODEL={model} OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE TERM=xterm-256color "
            "TEXTUAL_COLOR_SYSTEM=256 "
            f"PYTHONPATH={ROOT}")
-    return f"env {env} {exe} {CURVE}; echo $? > {rc}"
+    return f"env {env} {exe} {CURVE} --generator model --refine 0; echo $? > {rc}"
 
 
 def test_smoothsynth_in_tmux_at_80x24(tmp_path):
     model = tmp_path / "tiny.pt"
     torch.manual_seed(0)
     torch.save({"config": TINY.to_dict(), "state_dict": MechTransformer(TINY).eval().state_dict()}, model)
-    out, rc = tmp_path / "smooth.csv", tmp_path / "rc"
+    out, drawing, rc = tmp_path / "smooth.csv", tmp_path / "pick.dxf", tmp_path / "rc"
     tm = Tmux()
     try:
         t0 = time.monotonic()
@@ -103,14 +105,16 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
         assert "fourbar_crank_rocker.csv" in screen and "DTW" in screen and "L_smooth" in screen
         tm.keys("3")
         tm.wait_for("smooth w_c 0")
-        tm.keys("e")
-        tm.wait_for("export CSV")
-        tm.keys("C-u")  # clear the default path, then type ours
-        tm.wait_gone("_combined.csv")
-        tm.keys(str(out), literal=True)
-        tm.wait_for(out.name)
-        tm.keys("Enter")
-        tm.wait_for("wrote")
+        for path in (out, drawing):
+            tm.keys("e")
+            tm.wait_for(".svg / .dxf")
+            tm.keys("C-u")  # clear the default path, then type ours
+            tm.wait_gone("_combined.csv")
+            tm.keys(str(path), literal=True)
+            tm.wait_for(path.name)
+            tm.keys("Enter")
+            tm.wait_for("wrote")
+            tm.wait_gone("wrote", timeout=15)  # the notification times out
         tm.keys("q")
         t1 = time.monotonic()
         while not rc.exists() or not rc.read_text().strip():
@@ -128,6 +132,12 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
     assert [r["selected"] for r in rows].count("1") == 1
     assert next(r["id"] for r in rows if r["selected"] == "1") == str(ref.selected.id)
     assert [r["dsl"] for r in rows] == [c.dsl for c in ref.candidates]
+    # the DXF of the selection: its links on LINKS, its coupler path as one polyline
+    doc = ezdxf.readfile(drawing)
+    links = doc.modelspace().query('*[layer=="LINKS"]')
+    (path,) = doc.modelspace().query('LWPOLYLINE[layer=="COUPLER_PATH"]')
+    assert len(links) >= 3
+    np.testing.assert_allclose(np.array([p[:2] for p in path.get_points()]), ref.selected.trajectory, atol=1e-9)
 
 
 def test_mechanism_view_animates_in_tmux(tmp_path):

@@ -19,12 +19,12 @@ from textual.binding import Binding, BindingType
 from textual.reactive import var
 from textual.worker import Worker
 
-from engine.options import PRESETS, STRATEGIES
+from engine.options import DEFAULT_GENERATOR, PRESETS, STRATEGIES
 from tui.dialog_actions import Dialogs
 from tui.messages import RunSettings
 from tui.screens.main import MainScreen
 from tui.widgets.candidate_table import CandidateTable
-from tui.workers import HYBRID, RETRIEVAL, EngineRuns
+from tui.workers import HYBRID, REFINE_K, RETRIEVAL, EngineRuns
 
 SAMPLE_CURVE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"
 PRESET_KEYS = Binding.Group("preset")
@@ -53,7 +53,7 @@ class SmoothSynthApp(EngineRuns, Dialogs, App):
     generator: 'model', 'retrieval' or 'hybrid' (the one to start with; `g` cycles them;
     `model` is the weights file, default the shipped engine/data/generator.pt), a Generator
     (tests), or a mapping name -> Generator, weights path, None (the shipped weights),
-    RETRIEVAL or HYBRID.
+    RETRIEVAL or HYBRID. refine: candidates refined in the background after each pool.
     """
 
     CSS_PATH = "app.tcss"
@@ -97,8 +97,8 @@ class SmoothSynthApp(EngineRuns, Dialogs, App):
     aligned: var[bool] = var(True, init=False)
 
     def __init__(self, curve=None, *, strategy: str = "combined", preset: str | None = "balanced",
-                 weight: float | None = None, alpha: float = 0.5, generator="model",
-                 model=None, seed: int | None = 0) -> None:
+                 weight: float | None = None, alpha: float = 0.5, generator=DEFAULT_GENERATOR,
+                 model=None, seed: int | None = 0, refine: int = REFINE_K) -> None:
         super().__init__()
         self._t_created = time.perf_counter()
         if strategy not in STRATEGIES:
@@ -127,6 +127,7 @@ class SmoothSynthApp(EngineRuns, Dialogs, App):
         self.settings: RunSettings | None = None  # what the shown pool was made with
         self.user_pick: int | None = None
         self.refining = ""  # the background refinement's progress ('' when none runs)
+        self.refine_k = int(refine)  # candidates refined in the background after each pool
         self.run_id = 0
         self.progress = ""
         self.timings: dict[str, float] = {}  # last_run, reselect, redraw, first_screen (s)

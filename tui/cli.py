@@ -91,6 +91,8 @@ def _add_tui_parser(sub) -> None:
     tui.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     tui.add_argument("--model", metavar="PATH", default=None,
                      help="model weights (default engine/data/generator.pt)")
+    tui.add_argument("--refine", type=int, default=3, metavar="K",
+                     help="candidates refined in the background after each pool (default 3; 0: none)")
     tui.add_argument("--no-mouse", action="store_true", help="do not capture the mouse")
 
 
@@ -104,6 +106,9 @@ def _tui(args) -> int:
         if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
             print(f"smoothsynth: {name} must lie in [0, 1], got {value:g}", file=sys.stderr)
             return ExitCode.USAGE
+    if args.refine < 0:
+        print(f"smoothsynth: --refine must be >= 0, got {args.refine}", file=sys.stderr)
+        return ExitCode.USAGE
     from tui.app import SAMPLE_CURVE, SmoothSynthApp
 
     curve = args.curve or SAMPLE_CURVE
@@ -114,7 +119,8 @@ def _tui(args) -> int:
         return ExitCode.USAGE
     model = args.model or os.environ.get("SMOOTHSYNTH_MODEL")  # the env var: for tests
     app = SmoothSynthApp(curve, strategy=args.strategy, preset=args.preset, weight=args.weight,
-                         alpha=args.alpha, generator=args.generator, model=model, seed=args.seed)
+                         alpha=args.alpha, generator=args.generator, model=model, seed=args.seed,
+                         refine=args.refine)
     app.run(mouse=not args.no_mouse)
     return int(app.return_code or 0)
 

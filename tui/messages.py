@@ -23,12 +23,14 @@ class RunSettings:
 
 
 class RunProgress(Message):
-    """A stage of a run ('loading generator', 'sampling 112 candidates'); coalesced."""
+    """A phase of a run ('loading the model', 'generating'); coalesced. background: the run
+    already has a pool on screen and this is its further work (the status line shows it)."""
 
-    def __init__(self, run_id: int, text: str) -> None:
+    def __init__(self, run_id: int, text: str, background: bool = False) -> None:
         super().__init__()
         self.run_id = run_id
         self.text = text
+        self.background = background
 
     def can_replace(self, message: Message) -> bool:
         return isinstance(message, RunProgress)
@@ -37,14 +39,18 @@ class RunProgress(Message):
 class PoolReady(Message):
     """A run's pools are ready: `pools` maps 'raw' (the generator's placements, the paper's
     pipeline) and 'aligned' (every candidate aligned to the target) to a Pool; its `settings`
-    and its `wall` time (s, the curve load and generator included)."""
+    and its `wall` time (s, the curve load and generator included). partial: the model's
+    candidates of a hybrid run, shown while the retrieval database is built (the full pools
+    follow)."""
 
-    def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float) -> None:
+    def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float,
+                 partial: bool = False) -> None:
         super().__init__()
         self.run_id = run_id
         self.pools = pools
         self.settings = settings
         self.wall = wall
+        self.partial = partial
 
 
 class Refined(Message):

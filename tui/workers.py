@@ -2,7 +2,7 @@
 
 - `start_run` synthesizes a pool in the "engine" worker: the raw pool (the generator's
   placements, the paper's pipeline) and the aligned one, posted together as `PoolReady`; then,
-  in the same worker, the aligned pool's top `REFINE_K` candidates are refined for the weights
+  in the same worker, the aligned pool's top `refine_k` candidates are refined for the weights
   of the moment, each posting `Refined` as it finishes (the rows appear one by one).
 - `refine_highlighted` (`r`) refines one candidate in the "refine" worker and selects the
   result if it scores better.
@@ -21,6 +21,13 @@ from textual.worker import Worker, WorkerState, get_current_worker
 from tui.messages import PoolReady, Refined, RunProgress, RunSettings
 
 REFINE_K = 3
+
+
+def retrieval_ready() -> bool:
+    """Whether the default retrieval database is built (cached on disk or loaded)."""
+    from engine.synthesis import retrieval
+
+    return retrieval.cache_path().is_file() or bool(retrieval.loaded())
 RETRIEVAL = type("Retrieval", (), {"__repr__": lambda self: "RETRIEVAL"})()
 """The generators' spec for engine.synthesis.retrieval (nearest neighbours; its database is built once)."""
 HYBRID = type("Hybrid", (), {"__repr__": lambda self: "HYBRID"})()
@@ -47,33 +54,40 @@ class EngineRuns:
         self._worker = self._synthesize(self.run_id, settings, self.generators[settings.generator],
                                         self.w_c, self.alpha)
 
+    def _retrieval(self, run_id: int, worker, background: bool = False):
+        """The retrieval generator, its database built (first use only) or loaded, with progress."""
+        from engine.synthesis.retrieval import get_retrieval
+
+        def progress(done: int, total: int) -> None:
+            if worker.is_cancelled:
+                raise Cancelled
+            self.post_message(RunProgress(run_id, f"building the retrieval database (once) {done}/{total}",
+                                          background))
+
+        self.post_message(RunProgress(run_id, "loading the retrieval database", background))
+        return get_retrieval(progress=progress)
+
     def _resolve(self, run_id: int, spec, worker):
-        """The generator (or list of generators) of a spec, built or loaded with progress."""
+        """The generator (or list of generators) of a spec, built or loaded with progress; for
+        HYBRID while the retrieval database is not built yet, the model alone (the caller
+        adds the database's candidates when it is there)."""
         from engine.synthesis.generators import get_generator
 
         if hasattr(spec, "decode"):
             return spec
-        if spec is RETRIEVAL or spec is HYBRID:
-            from engine.synthesis.retrieval import get_retrieval
-
-            def progress(done: int, total: int) -> None:
-                if worker.is_cancelled:
-                    raise Cancelled
-                self.post_message(RunProgress(run_id, f"building the retrieval database (once) {done}/{total}"))
-
-            self.post_message(RunProgress(run_id, "loading the retrieval database"))
-            retrieval = get_retrieval(progress=progress)
-            if spec is RETRIEVAL:
-                return retrieval
-            self.post_message(RunProgress(run_id, "loading the model"))
-            return [get_generator(None), retrieval]
+        if spec is RETRIEVAL:
+            return self._retrieval(run_id, worker)
         self.post_message(RunProgress(run_id, "loading the model"))
-        return get_generator(spec)  # FileNotFoundError / ModelFileError: one line in the UI
+        model = get_generator(None if spec is HYBRID else spec)  # FileNotFoundError / ModelFileError
+        if spec is not HYBRID:
+            return model
+        if not retrieval_ready():
+            return model
+        return [model, self._retrieval(run_id, worker)]
 
     @work(thread=True, exclusive=True, group="engine", exit_on_error=False)
     def _synthesize(self, run_id: int, settings: RunSettings, spec, w_c: float, alpha: float):
         import engine
-        from engine.synthesis.fidelity import align_parts
 
         worker = get_current_worker()
         t0 = time.perf_counter()
@@ -82,25 +96,41 @@ class EngineRuns:
         gen = self._resolve(run_id, spec, worker)
         if worker.is_cancelled:
             return
+        staged = spec is HYBRID and not isinstance(gen, list)
+        pools = self._pools(run_id, points, settings, gen, w_c, alpha, worker, staged)
+        if pools is None:
+            return
+        self.post_message(PoolReady(run_id, pools, settings, time.perf_counter() - t0, partial=staged))
+        if staged:  # the model's candidates are on screen: now the database, then both
+            gen = [gen, self._retrieval(run_id, worker, background=True)]
+            pools = self._pools(run_id, points, settings, gen, w_c, alpha, worker, True)
+            if pools is None:
+                return
+            self.post_message(PoolReady(run_id, pools, settings, time.perf_counter() - t0))
+        self._refine_top(run_id, pools["aligned"], worker)
+
+    def _pools(self, run_id, points, settings, gen, w_c, alpha, worker, background) -> dict | None:
+        """{'raw': the synthesized pool, 'aligned': it aligned}, or None once cancelled."""
+        import engine
+        from engine.synthesis.fidelity import align_parts
+
         raw = engine.synthesize(points, strategy=settings.strategy, generator=gen, weights=w_c,
                                 alpha=alpha, seed=settings.seed, align=False,
-                                progress=lambda phase: self.post_message(RunProgress(run_id, phase)))
+                                progress=lambda phase: self.post_message(RunProgress(run_id, phase, background)))
         if worker.is_cancelled:
-            return
-        self.post_message(RunProgress(run_id, "aligning"))
+            return None
+        self.post_message(RunProgress(run_id, "aligning", background))
         aligned = raw.rebuilt(align_parts(raw.parts(), raw.target, invariant=raw.dtw_mode == "invariant",
                                           steps=raw.steps), aligned=True)
-        if worker.is_cancelled:
-            return
-        self.post_message(PoolReady(run_id, {"raw": raw, "aligned": aligned}, settings,
-                                    time.perf_counter() - t0))
-        self._refine_top(run_id, aligned, worker)
+        return None if worker.is_cancelled else {"raw": raw, "aligned": aligned}
 
     def _refine_top(self, run_id: int, pool, worker) -> None:
-        """Refine the pool's top REFINE_K candidates, posting each result (worker thread)."""
+        """Refine the pool's top `refine_k` candidates, posting each result (worker thread)."""
         from engine.synthesis.fidelity import refine_order, refine_part
 
-        order = refine_order(pool)[:REFINE_K]
+        order = refine_order(pool)[: self.refine_k] if self.refine_k else []
+        if not order:  # nothing to refine: say so, so the status line stops waiting
+            self.post_message(Refined(run_id, "aligned", -1, None, 0, 0, pick=False))
         for done, index in enumerate(order, 1):
             if worker.is_cancelled:
                 return
@@ -131,7 +161,12 @@ class EngineRuns:
     # ---- messages --------------------------------------------------------------------------
 
     def on_run_progress(self, message: RunProgress) -> None:
-        if message.run_id == self.run_id and self.running:
+        if message.run_id != self.run_id:
+            return
+        if message.background:  # a pool is on screen; more work for this run goes on
+            self.refining = message.text
+            self.update_status()
+        elif self.running:
             self.progress = message.text
             self.main.set_busy(True, message.text)
             self.update_status()
@@ -144,7 +179,11 @@ class EngineRuns:
         self.base_pools, self.settings = dict(message.pools), message.settings
         self.curve_path = message.settings.curve
         self.user_pick = None
-        self.refining = f"refining 0/{REFINE_K}" if len(message.pools["aligned"]) else ""
+        if message.partial:
+            self.refining = "the model's candidates; waiting for the retrieval database"
+        else:
+            self.refining = (f"refining 0/{self.refine_k}" if self.refine_k and len(message.pools["aligned"])
+                             else "")
         self.timings["last_run"] = message.wall
         self.reselect(new=True)
         if first:

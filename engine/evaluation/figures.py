@@ -32,6 +32,7 @@ from engine.evaluation.samples import (
     target_of,
 )
 from engine.metrics.smoothness import speed_profile
+from engine.options import DEFAULT_GENERATOR
 from engine.synthesis.sampling import describe
 from engine.synthesis.selection import PRESETS, pareto_front, select, weights_for
 
@@ -133,7 +134,7 @@ def _png_figures(out: Path, sample: int, views: list[dict]) -> list[Path]:
     return files
 
 
-def make_figures(out_dir, sample: int, *, strategies=STUDY_STRATEGIES, generator="model", model=None,
+def make_figures(out_dir, sample: int, *, strategies=STUDY_STRATEGIES, generator=DEFAULT_GENERATOR, model=None,
                  alpha: float = 0.5, seed: int = 0, dtw_mode: str = "plain", steps: int = 360,
                  valset=None, width: int = 100, height: int = 28) -> dict:
     """The figures of validation sample `sample` (module doc), written into `out_dir`.

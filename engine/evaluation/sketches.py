@@ -16,6 +16,8 @@ import time
 
 import numpy as np
 
+from engine.options import DEFAULT_GENERATOR
+
 __all__ = ["SKETCHES", "report", "sketch"]
 
 N_POINTS = 240
@@ -95,7 +97,7 @@ def sketch(name: str, n: int = N_POINTS) -> np.ndarray:
     return _place(shape(_uneven(n, closed)), scale, angle, offset)
 
 
-def report(generator="model", preset: str = "curve", **synthesize_args) -> list[dict]:
+def report(generator=DEFAULT_GENERATOR, preset: str = "curve", **synthesize_args) -> list[dict]:
     """Each sketch's pick under `preset` (`engine.synthesize` with its defaults otherwise):
     name, closed, type, DTW (in the pool's DTW mode), L_smooth, candidates and seconds."""
     from engine.synthesis.pipeline import synthesize
@@ -115,7 +117,7 @@ def report(generator="model", preset: str = "curve", **synthesize_args) -> list[
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description="The curve pick on each sketch (module doc).")
-    p.add_argument("--generator", default="model")
+    p.add_argument("--generator", default=DEFAULT_GENERATOR)
     p.add_argument("--preset", default="curve")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     a = p.parse_args(argv)

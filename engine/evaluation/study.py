@@ -58,7 +58,7 @@ from engine.evaluation.samples import (
     resolve_generator,
 )
 from engine.evaluation.stages import STAGES
-from engine.options import DTW_MODES, check_alpha, check_steps
+from engine.options import DEFAULT_GENERATOR, DTW_MODES, check_alpha, check_steps
 
 __all__ = ["StudyMismatch", "run_study"]
 
@@ -176,7 +176,7 @@ def _run_info(key, args, strategies, model, backend, scheduler, address, records
     }
 
 
-def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, generator="model",
+def run_study(out_dir, *, samples: int = 500, strategies=STUDY_STRATEGIES, generator=DEFAULT_GENERATOR,
               model=None, alpha: float = 0.5, seed: int = 0, dtw_mode: str = "plain",
               workers: int | None = None, scheduler=None, progress: Progress | None = None,
               valset=None, steps: int = 360, stages=STAGES) -> StudyResult:

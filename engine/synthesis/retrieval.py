@@ -70,7 +70,7 @@ from engine.atomic import atomic_open
 from engine.model import tokens
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
-           "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval"]
+           "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
 
 VERSION = 2  # raised whenever the entries change (simulator, sampler): stale caches rebuild
 SEED = 20260404  # the database's seed (training runs default to seed 0, the valset 20260101)
@@ -193,6 +193,11 @@ def load_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = N
 
 
 _LOADED: dict[tuple[int, str], RetrievalGenerator] = {}
+
+
+def loaded() -> tuple[int, ...]:
+    """The database sizes this process has loaded (`get_retrieval`)."""
+    return tuple(n for n, _ in _LOADED)
 
 
 def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = None,
