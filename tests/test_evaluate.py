@@ -310,5 +310,5 @@ def test_product_default_generator_is_the_tuning_splits_choice():
     medians = {g: r["median_curve_dtw"] for g, r in record["generators"].items()}
     assert set(medians) == set(GENERATORS)
     assert record["choice"] == min(medians, key=medians.get) == DEFAULT_GENERATOR
-    for g, r in record["generators"].items():
+    for r in record["generators"].values():
         assert r["median_curve_dtw"] == pytest.approx(float(np.median(r["curve_dtw"])))

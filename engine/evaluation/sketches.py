@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from engine.options import DEFAULT_GENERATOR
+from engine.synthesis.fidelity import DEFAULT_REFINE
 
 __all__ = ["SKETCHES", "report", "sketch"]
 
@@ -97,15 +98,18 @@ def sketch(name: str, n: int = N_POINTS) -> np.ndarray:
     return _place(shape(_uneven(n, closed)), scale, angle, offset)
 
 
-def report(generator=DEFAULT_GENERATOR, preset: str = "curve", **synthesize_args) -> list[dict]:
-    """Each sketch's pick under `preset` (`engine.synthesize` with its defaults otherwise):
-    name, closed, type, DTW (in the pool's DTW mode), L_smooth, candidates and seconds."""
+def report(generator=DEFAULT_GENERATOR, preset: str = "curve", refine: int = DEFAULT_REFINE,
+           **synthesize_args) -> list[dict]:
+    """Each sketch's pick under `preset` as `smoothsynth select` makes it (`engine.synthesize`,
+    aligned, the top `refine` refined): name, closed, type, DTW (in the pool's DTW mode),
+    L_smooth, candidates and seconds."""
     from engine.synthesis.pipeline import synthesize
 
     rows = []
     for name, (_, closed, *_rest) in SKETCHES.items():
         t0 = time.perf_counter()
-        pool = synthesize(sketch(name), generator=generator, preset=preset, **synthesize_args)
+        pool = synthesize(sketch(name), generator=generator, preset=preset, refine=refine,
+                          **synthesize_args)
         c = pool.selected
         rows.append({"sketch": name, "closed": closed, "dtw_mode": pool.dtw_mode,
                      "type": None if c is None else c.mech_type,
@@ -119,9 +123,11 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description="The curve pick on each sketch (module doc).")
     p.add_argument("--generator", default=DEFAULT_GENERATOR)
     p.add_argument("--preset", default="curve")
+    p.add_argument("--refine", type=int, default=DEFAULT_REFINE)
+    p.add_argument("--no-align", action="store_true")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     a = p.parse_args(argv)
-    rows = report(a.generator, a.preset)
+    rows = report(a.generator, a.preset, a.refine, align=not a.no_align)
     if a.json:
         print(json.dumps(rows, indent=1))
         return

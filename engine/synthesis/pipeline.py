@@ -130,14 +130,8 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     w = resolve_weights(preset, weights)
     a = check_alpha(alpha)
     mech_type = check_mech_type(mech_type)
-    if dtw_mode not in (None, *DTW_MODES):
-        raise ValueError(f"unknown dtw_mode {dtw_mode!r}; choose one of: {', '.join(DTW_MODES)}")
-    steps = check_steps(steps)
-    if isinstance(refine, bool) or int(refine) != refine or refine < 0:
-        raise ValueError(f"refine must be an integer >= 0, got {refine!r}")
-    if isinstance(curve, (str, os.PathLike)):
-        curve = load_curve(curve)
-    points = as_points(curve, "curve")
+    steps = _check_rest(dtw_mode, steps, refine)
+    points = as_points(load_curve(curve) if isinstance(curve, (str, os.PathLike)) else curve, "curve")
     say = progress or (lambda phase: None)
     say("loading the generator")
     members = generator_members(generator, model_path)
@@ -188,6 +182,15 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
         timings["refine"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return dataclasses.replace(pool, timings=timings)
+
+
+def _check_rest(dtw_mode, steps, refine) -> int:
+    """Check synthesize's dtw_mode and refine; the steps as an int (ValueError otherwise)."""
+    if dtw_mode not in (None, *DTW_MODES):
+        raise ValueError(f"unknown dtw_mode {dtw_mode!r}; choose one of: {', '.join(DTW_MODES)}")
+    if isinstance(refine, bool) or int(refine) != refine or refine < 0:
+        raise ValueError(f"refine must be an integer >= 0, got {refine!r}")
+    return check_steps(steps)
 
 
 def _map_rows(inp, grid, seq, type_idx, joints, dropped, by_type, offset: int) -> None:
