@@ -9,8 +9,8 @@ Distribution (one candidate):
   the A2 / Stephenson-I types, the third joint of the ternary crank link) at a uniform angle
   and a radius uniform in the type's SAMPLER crank range; every other joint uniform in
   [-1, 1]^2, except a tracer coupler point (on one link only), uniform in the type's larger
-  box (bigger curves, fewer token-range rejections). SAMPLER was tuned per type for the
-  cost per kept sample.
+  box (bigger curves, fewer token-range rejections). SAMPLER's ranges are chosen per type
+  for the cost per kept sample.
 - Pose: the sampled joints are the initial pose; the simulator runs 360 crank steps of 1
   degree (engine.kinematics.simulation.simulate_batch, check=False) from it both ways until it locks.
   The coupler curve is the coupler joint's path ordered by crank angle: a full revolution
@@ -24,13 +24,11 @@ Rejections, in order (`Stats.rejected`, counted per candidate):
 - ``coarse_motion`` / ``coarse_range``: a pre-screen simulated at 36 steps (10 degrees, about
   a tenth of the cost) drops candidates that move less than 50 degrees, or whose canonical
   joints exceed 3.95 (closed) / 4.2 (open) in the frame of the coarse curve. The margins
-  keep nearly every candidate the full rules accept: it drops ~1-2% of the acceptable open
-  dyad-type ones and up to ~6% of the acceptable Newton-type ones (those whose coarse and
-  fine motions differ: a branch jump or a failed solve at 10 degree steps), a small bias
-  of the distribution against motions the coarse simulation gets wrong; the survivors are
-  sorted by their coarse motion so that the simulator's 32-lane
-  blocks, which run as long as their longest lane, hold similar motions (10-40% less
-  simulator time).
+  keep nearly every candidate the full rules accept; what they drop are mostly candidates
+  whose coarse and fine motions differ (a branch jump or a failed solve at 10 degree steps),
+  a small bias of the distribution against motions the coarse simulation gets wrong. The
+  survivors are sorted by their coarse motion so that the simulator's 32-lane blocks, which
+  run as long as their longest lane, hold similar motions.
 - ``motion``: fewer than 60 valid poses; ``nonfinite``: a NaN or infinite curve point;
   ``small``: curve rms radius under 2% of size; ``range``: a canonical joint coordinate (or
   the canonical crank vector) outside [-3.9, 3.9], the token range with a margin;
@@ -77,7 +75,7 @@ REASONS = ("coincident", "link_ratio", "coarse_motion", "coarse_range", "motion"
            "small", "range", "ambiguous", "balance")
 
 
-# Valid (closed, open) samples per candidate of each type, measured with SAMPLER: the prior
+# Expected valid (closed, open) samples per candidate of each type under SAMPLER: the prior
 # that sizes the sampling rounds (a wrong value costs time, never correctness).
 ACCEPTANCE: dict[str, tuple[float, float]] = {
     "RRRR": (0.25, 0.40), "RRPR": (0.14, 0.36), "RRRP": (0.08, 0.20),
@@ -91,9 +89,9 @@ ACCEPTANCE: dict[str, tuple[float, float]] = {
 }
 
 # Type weights (of valid samples): the six types the simulator solves by Newton iteration
-# (no dyad order: Steph2*, Steph3T1A2, Steph3T2A2) cost 10-20x a dyad type per sample (see
-# the module docstring), so they get the 2% floor each and the other 18 share the rest
-# equally (4.9% each); uniform weights would spend ~75% of the time on those six.
+# (no dyad order: Steph2*, Steph3T1A2, Steph3T2A2) cost many times a dyad type per sample,
+# so they get the 2% floor each and the other 18 share the rest equally (4.9% each); uniform
+# weights would spend most of the sampling time on those six.
 NEWTON_TYPES = tuple(t for t in TYPES if len(get_plan(t).block_joints))
 NEWTON_WEIGHT = 0.02
 TYPE_WEIGHTS = np.array([NEWTON_WEIGHT if t in NEWTON_TYPES else
@@ -106,11 +104,14 @@ TYPE_WEIGHTS.setflags(write=False)
 class Chunk:
     """B training samples, canonical units (the frame of each sample's coupler curve).
 
-    ctrl (B, 64, 2) float32: B-spline control points of the canonical curve. closed (B,)
-    bool. tokens (B, 19) int64, PAD-padded (`engine.model.tokens`). type_idx (B,) int64
-    (index in engine.TYPES). joints (B, 8, 2) float32, NaN past the type's joint count.
-    n_valid (B,) int64 curve points; start (B,) int64 index of the initial pose (the joints'
-    pose) in the curve. curve (B, 360, 2) float32 NaN-padded, or None when not asked for.
+    ctrl: (B, 64, 2) float32, B-spline control points of the canonical curve
+    closed: (B,) bool, the crank turns a full revolution
+    tokens: (B, 19) int64, the DSL token sequence, PAD-padded (`engine.model.tokens`)
+    type_idx: (B,) int64, index of the mechanism type in engine.TYPES
+    joints: (B, 8, 2) float32, canonical joints, NaN past the type's joint count
+    n_valid: (B,) int64, number of valid curve points
+    start: (B,) int64, index of the initial pose (the joints' pose) in the curve
+    curve: (B, 360, 2) float32 coupler curve, NaN-padded past n_valid, or None when not asked for
     """
 
     ctrl: np.ndarray
@@ -128,9 +129,16 @@ class Chunk:
 
 @dataclass(frozen=True)
 class Stats:
-    """Counts of one or more `sample_chunk` calls: candidates sampled, rejections by reason
-    (REASONS), valid samples (before balancing), samples kept, closed ones kept, kept per type
-    (24,) and candidates per type (24,)."""
+    """Counts of one or more `sample_chunk` calls.
+
+    candidates: int, candidates sampled
+    rejected: dict str -> int, rejections by reason (keys: REASONS)
+    valid: int, valid samples before balancing
+    kept: int, samples kept
+    closed: int, closed samples kept
+    per_type: (24,) int64, samples kept per type (engine.TYPES order)
+    candidates_per_type: (24,) int64, candidates sampled per type
+    """
 
     candidates: int = 0
     rejected: dict = field(default_factory=lambda: dict.fromkeys(REASONS, 0))

@@ -25,8 +25,13 @@ DEFAULT_PATH = Path(__file__).resolve().parents[1] / "data" / "generator.pt"
 
 @dataclass(frozen=True)
 class Generated:
-    """One decoded mechanism: `mech_type`, `joints` (n, 2) in the curve's units, its `tokens`
-    (19,), and `error` (None, or why it is not a valid mechanism, e.g. coincident joints)."""
+    """One decoded mechanism, in the user's curve frame.
+
+    mech_type: str, one of engine.TYPES
+    joints: (n, 2) float64, user units (the curve's), n the type's joint count
+    tokens: (19,) int64, the decoded DSL token sequence, PAD-padded
+    error: None for a valid mechanism, else why it is not one (e.g. coincident joints)
+    """
 
     mech_type: str
     joints: np.ndarray
@@ -40,7 +45,12 @@ class Generated:
 
 @dataclass(frozen=True)
 class CurveInput:
-    """A curve prepared for the model: canonical frame `norm`, `ctrl` (64, 2), `closed`."""
+    """A curve prepared for the model.
+
+    norm: Normalization, the map from user units to the canonical frame (`canonical_frame`)
+    ctrl: (64, 2) float64, B-spline control points of the curve in the canonical frame
+    closed: bool, the curve is treated as closed (periodic spline)
+    """
 
     norm: object
     ctrl: np.ndarray
@@ -61,7 +71,7 @@ def crank_bins(r: float, theta: float) -> np.ndarray:
 
 
 # The model's default sampling setting, chosen on the tuning split (never the validation
-# set) by `python -m engine.evaluation.tune`; its measurements: engine/data/sampling_tuning.json
+# set) by `python -m engine.evaluation.tune`; its record: engine/data/sampling_tuning.json
 # (a test checks that this is the record's choice).
 SAMPLING = {"temperature": 0.2, "top_k": 8}
 
@@ -74,7 +84,11 @@ def sampling_args(temperature: float | None, top_k: int | None) -> tuple[float, 
 
 
 class Generator:
-    """The generative model with its training record (`record`: settings and figures)."""
+    """The generative model with its training record.
+
+    model: MechTransformer, the network (eval mode, CPU)
+    record: dict, the checkpoint's training settings and results
+    """
 
     def __init__(self, model, record: dict | None = None):
         self.model = model

@@ -38,16 +38,19 @@ __all__ = ["DecodeCache", "MechTransformer", "ModelConfig"]
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Network hyper-parameters.
+    """Network hyper-parameters; the defaults are sized for training on a few CPU cores.
 
-    The defaults (743k parameters) are sized for CPU training: about 1,000 samples/s for the
-    model step on 2 cores (one core: about 500). The encoder's sequence dominates the cost:
-    patch=1 (one token per control point) at this width and depth trains at about 500
-    samples/s; d_model 96, d_ff 192 with patch=1 at about 900.
-
-    vocab / max_len must match `engine.model.tokens` (283 tokens, sequences of 19);
-    n_ctrl is the paper's K. patch: consecutive control points per encoder token (1: one
-    token per control point; 2 halves the encoder's sequence, and most of its cost).
+    d_model: int, width of every token embedding and attention layer
+    n_heads: int, attention heads per layer (must divide d_model)
+    n_enc: int, encoder layers
+    n_dec: int, decoder layers
+    d_ff: int, hidden width of each feed-forward block
+    dropout: float in [0, 1), dropout rate in training
+    vocab: int, token vocabulary size; must match `engine.model.tokens` (283)
+    max_len: int, decoder sequence length; must match `engine.model.tokens` (19)
+    n_ctrl: int, B-spline control points of the input curve (the paper's K)
+    patch: int, consecutive control points per encoder token (must divide n_ctrl; 1: one
+        token per control point; 2 halves the encoder's sequence, which dominates its cost)
     """
 
     d_model: int = 128
@@ -84,11 +87,15 @@ class ModelConfig:
 
 @dataclass
 class DecodeCache:
-    """Incremental decoding state for a batch of B rows.
+    """Incremental decoding state for a batch of B rows (H heads of width d_head).
 
-    self_k / self_v: per decoder layer, (B, H, max_len, d_head) buffers; positions < `pos`
-    are filled. cross_k / cross_v: per decoder layer, (B, H, n_mem, d_head), precomputed
-    from the encoder memory. pos: index of the next token to feed.
+    self_k: per decoder layer, (B, H, max_len, d_head) float32 self-attention keys; positions
+        < pos are filled
+    self_v: per decoder layer, (B, H, max_len, d_head) float32 self-attention values, as self_k
+    cross_k: per decoder layer, (B, H, n_mem, d_head) float32 cross-attention keys,
+        precomputed from the encoder memory of n_mem tokens
+    cross_v: per decoder layer, (B, H, n_mem, d_head) float32 cross-attention values
+    pos: int, index of the next token to feed
     """
 
     self_k: list[torch.Tensor]
@@ -137,6 +144,8 @@ class _Attention(nn.Module):
 
 
 class _FeedForward(nn.Module):
+    """Position-wise feed-forward block: (B, T, d) -> (B, T, d)."""
+
     def __init__(self, d: int, d_ff: int, dropout: float):
         super().__init__()
         self.fc1 = nn.Linear(d, d_ff)
@@ -148,6 +157,8 @@ class _FeedForward(nn.Module):
 
 
 class _EncoderLayer(nn.Module):
+    """Pre-norm encoder layer: self-attention then feed-forward, (B, T, d) -> (B, T, d)."""
+
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         d = cfg.d_model
@@ -163,6 +174,8 @@ class _EncoderLayer(nn.Module):
 
 
 class _DecoderLayer(nn.Module):
+    """Pre-norm decoder layer: causal self-attention, cross-attention to the memory, feed-forward."""
+
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         d = cfg.d_model
