@@ -39,33 +39,33 @@ _COARSE_REASONS = (None, "coarse_motion", "coarse_motion", "coarse_motion", "coa
 
 # Per type: crank radius range (lo, hi) and the half-width of the box of a tracer coupler
 # point (a coupler joint on one link only); every other joint is uniform in [-1, 1]^2. Each
-# is the cheapest per kept sample of a grid (crank ranges (0.1, 0.3) ... (0.3, 0.8), boxes 1,
-# 1.5, 2); the comment gives that run's acceptance and closed fraction before balancing.
+# entry is the point of a grid (crank ranges (0.1, 0.3) ... (0.3, 0.8), boxes 1, 1.5, 2) with
+# the lowest sampling cost per kept sample for its type.
 SAMPLER: dict[str, tuple[float, float, float]] = {
-    "RRRR": (0.15, 0.45, 2.0),  # acceptance 0.67, closed 0.41
-    "RRPR": (0.2, 0.5, 1.5),  # 0.52, 0.29
-    "RRRP": (0.1, 0.3, 1.0),  # 0.28, 0.31
-    "Steph1T1": (0.1, 0.3, 1.5),  # 0.37, 0.31
-    "Steph1T2": (0.2, 0.5, 1.5),  # 0.52, 0.19
-    "Steph1T3": (0.2, 0.5, 1.5),  # 0.48, 0.22
-    "Steph2T1A1": (0.3, 0.8, 1.0),  # 0.59, 0.34
-    "Steph2T1A2": (0.1, 0.3, 2.0),  # 0.46, 0.26
-    "Steph2T2A1": (0.25, 0.6, 1.0),  # 0.55, 0.35
-    "Steph2T2A2": (0.15, 0.45, 1.0),  # 0.44, 0.18
-    "Steph3T1A1": (0.1, 0.3, 1.0),  # 0.18, 0.33
-    "Steph3T1A2": (0.15, 0.45, 1.0),  # 0.28, 0.26
-    "Steph3T2A1": (0.15, 0.45, 1.5),  # 0.36, 0.26
-    "Steph3T2A2": (0.15, 0.45, 2.0),  # 0.48, 0.29
-    "Watt1T1A1": (0.15, 0.45, 1.5),  # 0.47, 0.33
-    "Watt1T1A2": (0.1, 0.3, 2.0),  # 0.44, 0.27
-    "Watt1T2A1": (0.15, 0.45, 2.0),  # 0.43, 0.34
-    "Watt1T2A2": (0.1, 0.3, 1.5),  # 0.43, 0.27
-    "Watt1T3A1": (0.2, 0.5, 1.0),  # 0.49, 0.35
-    "Watt1T3A2": (0.1, 0.3, 1.0),  # 0.35, 0.28
-    "Watt2T1A1": (0.15, 0.45, 1.5),  # 0.43, 0.32
-    "Watt2T1A2": (0.2, 0.5, 1.5),  # 0.48, 0.18
-    "Watt2T2A1": (0.15, 0.45, 2.0),  # 0.25, 0.31
-    "Watt2T2A2": (0.1, 0.3, 1.5),  # 0.26, 0.30
+    "RRRR": (0.15, 0.45, 2.0),
+    "RRPR": (0.2, 0.5, 1.5),
+    "RRRP": (0.1, 0.3, 1.0),
+    "Steph1T1": (0.1, 0.3, 1.5),
+    "Steph1T2": (0.2, 0.5, 1.5),
+    "Steph1T3": (0.2, 0.5, 1.5),
+    "Steph2T1A1": (0.3, 0.8, 1.0),
+    "Steph2T1A2": (0.1, 0.3, 2.0),
+    "Steph2T2A1": (0.25, 0.6, 1.0),
+    "Steph2T2A2": (0.15, 0.45, 1.0),
+    "Steph3T1A1": (0.1, 0.3, 1.0),
+    "Steph3T1A2": (0.15, 0.45, 1.0),
+    "Steph3T2A1": (0.15, 0.45, 1.5),
+    "Steph3T2A2": (0.15, 0.45, 2.0),
+    "Watt1T1A1": (0.15, 0.45, 1.5),
+    "Watt1T1A2": (0.1, 0.3, 2.0),
+    "Watt1T2A1": (0.15, 0.45, 2.0),
+    "Watt1T2A2": (0.1, 0.3, 1.5),
+    "Watt1T3A1": (0.2, 0.5, 1.0),
+    "Watt1T3A2": (0.1, 0.3, 1.0),
+    "Watt2T1A1": (0.15, 0.45, 1.5),
+    "Watt2T1A2": (0.2, 0.5, 1.5),
+    "Watt2T2A1": (0.15, 0.45, 2.0),
+    "Watt2T2A2": (0.1, 0.3, 1.5),
 }
 
 
@@ -73,15 +73,24 @@ SAMPLER: dict[str, tuple[float, float, float]] = {
 
 @dataclass(frozen=True)
 class TypeInfo:
-    """A type's joint layout as the sampler and the screen need it."""
+    """A type's joint layout as the sampler and the screen need it.
+
+    n: int, number of joints
+    coupler: int, index of the coupler (tracer) joint
+    crank_joints: (c,) int64, joints turning with the crank, joint 0 excluded
+    other_joints: (n - 1 - c,) int64, the remaining joints other than joint 0
+    tracer: bool, the coupler joint is on one link only (its placement moves no link)
+    link_pairs: (k, 2) int64, joint pairs on one link (ground included)
+    all_pairs: (n (n - 1) / 2, 2) int64, every joint pair
+    """
 
     n: int
     coupler: int
-    crank_joints: np.ndarray  # joints turning with the crank, 0 excluded
+    crank_joints: np.ndarray
     other_joints: np.ndarray
-    tracer: bool  # the coupler joint is on one link only (its placement moves no link)
-    link_pairs: np.ndarray  # (k, 2) joint pairs on one link (ground included)
-    all_pairs: np.ndarray  # (n (n - 1) / 2, 2)
+    tracer: bool
+    link_pairs: np.ndarray
+    all_pairs: np.ndarray
 
 
 @cache

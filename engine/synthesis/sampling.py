@@ -52,9 +52,14 @@ PARAM_NAMES = ("rotation_deg", "tx", "ty", "crank_r", "crank_theta_deg")
 
 @dataclass(frozen=True)
 class GridPoint:
-    """One generator query: `strategy` ('affine', 'crank' or 'dense'), `params` (a read-only
-    mapping name -> float, names from PARAM_NAMES), `affine` (an Affine of the canonical input,
-    or None) and `crank` ((r, theta radians) canonical units, or None)."""
+    """One generator query of a sampling grid.
+
+    strategy: str, 'affine', 'crank' or 'dense'
+    params: read-only mapping name -> float, the grid parameters (names from PARAM_NAMES;
+        rotation_deg and crank_theta_deg in degrees, tx, ty and crank_r canonical units)
+    affine: Affine placement of the canonical input curve, or None (the curve as it is)
+    crank: (r, theta) crank prefix, r canonical units, theta radians, or None (sampled freely)
+    """
 
     strategy: str
     params: Mapping[str, float]
