@@ -196,7 +196,11 @@ def _frozen_vec(v, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Normalization:
-    """Map to the target's unit frame: apply(p) = (p - mean) / rms; mean (2,) float64, rms > 0."""
+    """Map to the target's unit frame: apply(p) = (p - mean) / rms.
+
+    mean: (2,) float64 read-only, the target's centroid, user units
+    rms: float > 0, the target's RMS radius sqrt(var_x + var_y), user units
+    """
 
     mean: np.ndarray
     rms: float
@@ -236,7 +240,11 @@ def normalization(target) -> Normalization:
 
 @dataclass(frozen=True)
 class Affine:
-    """Rigid motion apply(p) = R(theta) p + t; theta radians (counterclockwise), t (2,)."""
+    """Rigid motion apply(p) = R(theta) p + t.
+
+    theta: float, rotation angle in radians, counterclockwise
+    t: (2,) float64 read-only, translation, in the units of the points it moves
+    """
 
     theta: float
     t: np.ndarray

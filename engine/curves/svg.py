@@ -107,31 +107,31 @@ def _path_points(d: str) -> list:
     if cmd not in ("M", "m"):
         raise ValueError("path data must start with M")
     while cmd is not None:
-        C, rel = cmd.upper(), cmd.islower()
-        if C == "Z":  # closes, and ends, the first subpath
+        letter, rel = cmd.upper(), cmd.islower()
+        if letter == "Z":  # closes, and ends, the first subpath
             if (x, y) != (sx, sy):
                 out.append((sx, sy))
             return out
         first = True
         while first or sc.more():
             ox, oy = (x, y) if rel else (0.0, 0.0)
-            if C == "M":
+            if letter == "M":
                 if len(out) > 1:
                     return out  # a second subpath starts: keep the first only
                 x, y = ox + sc.number(), oy + sc.number()
-                sx, sy, out, C = x, y, [(x, y)], "L"
-            elif C == "L":
+                sx, sy, out, letter = x, y, [(x, y)], "L"
+            elif letter == "L":
                 x, y = ox + sc.number(), oy + sc.number()
                 out.append((x, y))
-            elif C in "HV":
-                if C == "H":
+            elif letter in "HV":
+                if letter == "H":
                     x = ox + sc.number()
                 else:
                     y = oy + sc.number()
                 out.append((x, y))
-            elif C in "CSQT":
-                cubic = C in "CS"
-                if C in "CQ":
+            elif letter in "CSQT":
+                cubic = letter in "CS"
+                if letter in "CQ":
                     c1 = (ox + sc.number(), oy + sc.number())
                 elif ctrl is not None and last in (("C", "S") if cubic else ("Q", "T")):
                     c1 = (2 * x - ctrl[0], 2 * y - ctrl[1])  # reflect the previous control point
@@ -150,7 +150,7 @@ def _path_points(d: str) -> list:
                 end = (ox + sc.number(), oy + sc.number())
                 out.extend(_arc((x, y), rx, ry, phi, large, sweep, end))
                 x, y = end
-            last, first = C, False
+            last, first = letter, False
         cmd = sc.command()
     return out
 
