@@ -37,9 +37,12 @@ SVG_WIDTH_PX = 800
 class Scene:
     """What a drawing shows, in user units (y up).
 
-    points: (n_points, 2) the linkage's drawing points at the initial pose.
-    geometry: the type's LinkageGeometry. coupler_path: (T, 2). target: (m, 2).
-    closed: draw the coupler path as a closed curve. radius: joint circle radius.
+    points: (n_points, 2) float64, the linkage's drawing points at the initial pose
+    geometry: LinkageGeometry, the type's links, ground joints, coupler and sliders
+    coupler_path: (T, 2) float64, the coupler joint's path over the motion
+    target: (m, 2) float64, the target curve
+    closed: bool, draw the coupler path as a closed curve
+    radius: float, joint circle radius, user units
     """
 
     points: np.ndarray
@@ -123,6 +126,10 @@ def round_length(span: float) -> float:
 @dataclass(frozen=True)
 class SvgFrame:
     """Maps user coordinates (y up) to SVG pixels (y down): X = k (x - left), Y = k (top - y).
+
+    left: float, user x shown at pixel X = 0
+    top: float, user y shown at pixel Y = 0
+    scale: float > 0, k, SVG pixels per user unit
 
     One uniform scale k for both axes keeps the drawing to scale; pixel-sized coordinates
     keep text legible in every renderer (fonts of a fraction of a unit are not).

@@ -30,12 +30,12 @@ SLIDER_POINT = 5  # the helper point of RRRP and RRPR (module docstring)
 class LinkageGeometry:
     """A type's drawing: indices into the drawing points of `linkage_points`.
 
-    ground: joints fixed to the frame (drawn with a ground symbol).
-    links: each link's points, 2 for a binary link (a bar), 3 for a ternary one (a triangle);
-        the frame itself is not a link.
-    coupler: the coupler (tracer) joint.
-    sliders: (slider point, line point a, line point b): the slider point stays on the
-        straight line through a and b (draw the slot from a to b); empty for revolute types.
+    ground: tuple of int, joints fixed to the frame (drawn with a ground symbol)
+    links: tuple of int tuples, each link's points, 2 for a binary link (a bar), 3 for a
+        ternary one (a triangle); the frame itself is not a link
+    coupler: int, the coupler (tracer) joint
+    sliders: tuple of (slider point, line point a, line point b): the slider point stays on
+        the straight line through a and b (draw the slot from a to b); empty for revolute types
     """
 
     ground: tuple[int, ...]

@@ -29,11 +29,14 @@ class MechanismError(ValueError):
 
 @dataclass(frozen=True, eq=False)
 class Mechanism:
-    """A mechanism: `mech_type` (one of engine.TYPES) and `joints` (n, 2) float64.
+    """A validated mechanism.
 
-    Joints are in column order of the type's incidence matrix, in the user's units.
+    mech_type: str, one of engine.TYPES
+    joints: (n, 2) float64 read-only, user units, in column order of the type's incidence
+        matrix (n the type's joint count)
+
     Construction validates: known type, the type's joint count, finite values, and no two
-    joints of one link (or the two ground pivots) coincident.
+    joints of one link (or the two ground pivots) coincident; otherwise MechanismError.
     """
 
     mech_type: str

@@ -33,11 +33,17 @@ OP_NAMES = ("crank", "dyad", "rigid", "block", "slide", "slot")
 
 @dataclass(frozen=True)
 class Topology:
-    """One mechanism type.
+    """One mechanism type, as its incidence table gives it.
 
-    `n_joints` counts the joints a user gives (5 for RRRP/RRPR, whose slider helper joints
-    the solver adds itself); `links` are the moving links (rows 1.. of `B`) as joint tuples,
-    helper joints included; `ground` the fixed joints; `coupler` the tracer joint.
+    name: str, the type name (one of TYPES)
+    n_joints: int, joints a user gives (5 for RRRP/RRPR, whose slider helper joints the
+        solver adds itself)
+    ground: tuple of joint indices fixed to the frame (row 0 of `B`)
+    coupler: int, index of the coupler (tracer) joint
+    links: tuple of joint-index tuples, the moving links (rows 1.. of `B`), helper joints
+        included
+    sliders: tuple of int tuples, the prismatic rows `S` (RRRP, RRPR only; empty otherwise)
+    incidence: tuple of int tuples, the link x joint incidence matrix `B` (0/1, row 0 ground)
     """
 
     name: str
@@ -72,11 +78,11 @@ class Topology:
 class Plan:
     """A type's solve order, as arrays a numba kernel reads.
 
-    ops: (n_ops, 4) int64 rows ``[op, target, a, b]`` (module docstring).
-    n_internal: joints the solver tracks (given joints plus slider helpers).
-    block_joints: (m,) joints solved simultaneously (empty when a dyad order exists).
-    block_pairs: (k, 2) joint pairs whose distances the block holds, k == 2 m.
-    triangles: (t, 3) ternary links whose orientation (sign of area) must never flip.
+    ops: (n_ops, 4) int64, rows ``[op, target, a, b]`` (module docstring)
+    n_internal: int, joints the solver tracks (given joints plus slider helpers)
+    block_joints: (m,) int64, joints solved simultaneously (empty when a dyad order exists)
+    block_pairs: (k, 2) int64, joint pairs whose distances the block holds, k == 2 m
+    triangles: (t, 3) int64, ternary links whose orientation (sign of area) must never flip
     """
 
     ops: np.ndarray
