@@ -42,7 +42,13 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Smoothness:
-    """Eqs. 1-4 of one trajectory: `cv_s`, `j_hat` (dimensionless) and `loss` at `alpha`."""
+    """Eqs. 1-4 of one trajectory.
+
+    cv_s: float >= 0, dimensionless, coefficient of variation of the per-step speeds (Eq. 2)
+    j_hat: float >= 0, dimensionless, RMS jerk over the mean speed (Eq. 3)
+    loss: float, L_smooth = alpha cv_s + (1 - alpha) j_hat (Eq. 4)
+    alpha: float in [0, 1], the weight `loss` was combined with
+    """
 
     cv_s: float
     j_hat: float
@@ -52,7 +58,12 @@ class Smoothness:
 
 @dataclass(frozen=True, eq=False)
 class SmoothnessBatch:
-    """Eqs. 1-4 of N trajectories: (N,) float64 read-only arrays `cv_s`, `j_hat`, `loss`.
+    """Eqs. 1-4 of N trajectories.
+
+    cv_s: (N,) float64 read-only, dimensionless, coefficient of variation of the speeds
+    j_hat: (N,) float64 read-only, dimensionless, RMS jerk over the mean speed
+    loss: (N,) float64 read-only, alpha cv_s + (1 - alpha) j_hat
+    alpha: float in [0, 1], the weight `loss` was combined with
 
     Recombine at another alpha without recomputing: ``smoothness_loss(b.cv_s, b.j_hat, a)``.
     """

@@ -54,11 +54,22 @@ PENALTY = 10.0  # residual factor of a trial mechanism that does not turn as the
 class Refinement:
     """A refined mechanism and its objectives.
 
-    joints: (n, 2) float64 user units; trajectory: (T, 2) its coupler path; closed: the crank
-    turns fully. dtw (target-RMS units, the mode asked for), cv_s, j_hat, l_smooth (at alpha),
-    score (module doc; with w_s = 0 and the default ranges it is the DTW). rounds: rounds kept;
-    evaluations: mechanisms simulated; seconds: wall time; improved: score below the start's.
-    start_dtw, start_score: the start's values.
+    mech_type: str, one of engine.TYPES (the start's type)
+    joints: (n, 2) float64, user units
+    trajectory: (T, 2) float64, its coupler path, user units
+    closed: bool, the crank turns fully
+    dtw: float, DTW to the target in target-RMS units, in the DTW mode asked for
+    cv_s: float, dimensionless, coefficient of variation of the speeds
+    j_hat: float, dimensionless, normalized RMS jerk
+    l_smooth: float, alpha cv_s + (1 - alpha) j_hat
+    score: float, the weighted score of the module docstring (with w_s = 0 and the default
+        ranges it is the DTW)
+    rounds: int, refinement rounds kept
+    evaluations: int, mechanisms simulated
+    seconds: float, wall time of the refinement, seconds
+    improved: bool, score is below the start's
+    start_dtw: float, the start's DTW, target-RMS units
+    start_score: float, the start's score
     """
 
     mech_type: str
@@ -80,6 +91,8 @@ class Refinement:
 
 @dataclass(frozen=True)
 class _Settings:
+    """What one refinement holds fixed: type, target, DTW mode, steps, score weights, ranges."""
+
     mech_type: str
     target: np.ndarray
     invariant: bool
@@ -95,6 +108,8 @@ class _Settings:
 
 @dataclass(frozen=True, eq=False)
 class _State:
+    """One refinement iterate: joints, its simulated path and objectives, and its largest path step."""
+
     joints: np.ndarray
     trajectory: np.ndarray
     closed: bool

@@ -48,9 +48,10 @@ SCORE_TIE_TOL = 1e-12
 
 @dataclass(frozen=True)
 class Weights:
-    """Convex objective weights: ``w_c`` on path fidelity (DTW), ``w_s`` on smoothness.
+    """Convex objective weights; build one with `weights_for`.
 
-    Both lie in [0, 1] and ``w_c + w_s == 1`` (to 1e-12); build one with `weights_for`.
+    w_c: float in [0, 1], weight on path fidelity (normalized DTW)
+    w_s: float in [0, 1], weight on smoothness (normalized L_smooth); w_c + w_s == 1 (to 1e-12)
     """
 
     w_c: float
