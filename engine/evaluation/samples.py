@@ -166,8 +166,15 @@ def load_results(path) -> tuple[dict | None, dict[int, dict]]:
 
 @dataclass
 class StudyResult:
-    """What `run_study` computed and wrote: records (sample order), the report's table and
-    headlines (`engine.evaluation.report`), run info (run.json) and the files written."""
+    """What `run_study` computed and wrote.
+
+    records: list of dict, one per validation sample, in sample order
+    table: list of dict, the Table 1 rows (`engine.evaluation.report.TABLE_COLUMNS`)
+    headlines: list of dict, the paper's comparisons (`engine.evaluation.report.headlines`)
+    run: dict, the run information written to run.json
+    files: dict name -> Path, the files written (samples, table_csv, table_md, run, ...)
+    computed: list of int, the sample indices this run computed (the rest were resumed)
+    """
 
     records: list[dict]
     table: list[dict]

@@ -215,11 +215,17 @@ def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = No
 # ---- the generator -------------------------------------------------------------------------
 
 class RetrievalGenerator:
-    """Nearest-neighbour generator over a database (module doc). `record`: its provenance.
+    """Nearest-neighbour generator over a database of N entries (module doc); entry i is row i.
 
-    Attributes (entry i is row i): ctrl (N, 128) float32 features, closed (N,) bool, type_idx
-    (N,) int64, tokens (N, 19) int64, joints (N, 8, 2) float32 canonical, crank (N, 2)
-    float64 crank vectors."""
+    ctrl: (N, 128) float32, query features (the canonical control points, flattened)
+    closed: (N,) bool, the entry's curve is closed
+    type_idx: (N,) int64, index of the mechanism type in engine.TYPES
+    tokens: (N, 19) int64, the entry's DSL token sequence, PAD-padded
+    joints: (N, 8, 2) float32, canonical joints, NaN past the type's joint count
+    crank: (N, 2) float64, crank vectors joint 1 - joint 0, canonical units
+    sqnorm: (N,) float32, squared norms of the ctrl rows
+    record: dict, the database's provenance (version, seed, key, n, chunk, checksums)
+    """
 
     name = "retrieval"
 
