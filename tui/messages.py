@@ -14,7 +14,13 @@ from textual.message import Message
 
 @dataclass(frozen=True)
 class RunSettings:
-    """What one engine run was asked for: the curve file, strategy, generator name, seed."""
+    """What one engine run is asked for.
+
+    curve: Path, the target curve file
+    strategy: str, the sampling strategy (one of engine.synthesis.sampling.STRATEGIES)
+    generator: str, the generator name ('model', 'retrieval', 'hybrid', ...)
+    seed: int or None, the run's random seed (None: the engine's default)
+    """
 
     curve: Path
     strategy: str
@@ -23,8 +29,13 @@ class RunSettings:
 
 
 class RunProgress(Message):
-    """A phase of a run ('loading the model', 'generating'); coalesced. background: the run
-    already has a pool on screen and this is its further work (the status line shows it)."""
+    """A phase of a run; a newer RunProgress replaces a queued one (coalesced).
+
+    run_id: int, the run that posts it
+    text: str, the phase ('loading the model', 'generating', ...)
+    background: bool, the run already has a pool on screen and this is its further work (the
+        status line shows it)
+    """
 
     def __init__(self, run_id: int, text: str, background: bool = False) -> None:
         super().__init__()
@@ -37,11 +48,16 @@ class RunProgress(Message):
 
 
 class PoolReady(Message):
-    """A run's pools are ready: `pools` maps 'raw' (the generator's placements, the paper's
-    pipeline) and 'aligned' (every candidate aligned to the target) to a Pool; its `settings`
-    and its `wall` time (s, the curve load and generator included). partial: the model's
-    candidates of a hybrid run, shown while the retrieval database is built (the full pools
-    follow)."""
+    """A run's pools are ready.
+
+    run_id: int, the run that posts it
+    pools: dict mode -> Pool, 'raw' (the generator's placements, the paper's pipeline) and
+        'aligned' (every candidate aligned to the target)
+    settings: RunSettings, what the run was asked for
+    wall: float, the run's wall time in seconds, the curve load and generator included
+    partial: bool, these are the model's candidates of a hybrid run, shown while the
+        retrieval database is built (the full pools follow)
+    """
 
     def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float,
                  partial: bool = False) -> None:
@@ -54,9 +70,16 @@ class PoolReady(Message):
 
 
 class Refined(Message):
-    """A refinement finished: `part` is the refined candidate's fields (None: no improvement)
-    for the pool `mode` ('raw' or 'aligned'), `parent` the id it started from; `done` of
-    `total` refinements of this batch; `pick`: select it if it scores better (the `r` key)."""
+    """A refinement finished.
+
+    run_id: int, the run that posts it
+    mode: str, the pool it belongs to, 'raw' or 'aligned'
+    parent: int, the candidate id the refinement started from
+    part: dict or None, the refined candidate's fields (None: no improvement)
+    done: int, refinements of this batch finished so far
+    total: int, refinements in this batch
+    pick: bool, select the result if it scores better (the `r` key)
+    """
 
     def __init__(self, run_id: int, mode: str, parent: int, part: dict | None, done: int,
                  total: int, pick: bool) -> None:
