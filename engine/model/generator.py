@@ -86,7 +86,7 @@ def sampling_args(temperature: float | None, top_k: int | None) -> tuple[float, 
 class Generator:
     """The generative model with its training record.
 
-    model: MechTransformer, the network (eval mode, CPU)
+    model: MechTransformer, the network (from `load_generator`: eval mode, CPU)
     record: dict, the checkpoint's training settings and results
     """
 
