@@ -31,7 +31,7 @@ from tui.app import STRATEGIES, SmoothSynthApp, with_pick
 from tui.dialogs.confirm import ConfirmScreen
 from tui.dialogs.export import ExportScreen
 from tui.dialogs.open import OpenScreen, complete_path
-from tui.messages import PoolReady, RunProgress
+from tui.messages import PoolReady
 from tui.screens.details import DetailsScreen
 from tui.screens.help import HelpScreen
 from tui.screens.main import MainScreen

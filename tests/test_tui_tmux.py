@@ -22,9 +22,9 @@ import time
 import uuid
 from pathlib import Path
 
-import pytest
 import ezdxf
 import numpy as np
+import pytest
 import torch
 
 import engine
