@@ -43,7 +43,7 @@ from engine.runtime import one_blas_thread
 __all__ = ["Refinement", "refine", "refine_top"]
 
 MIN_POSES = 8  # poses a mechanism needs to be scored (the pipeline's rule)
-MAX_ROUNDS = 4
+MAX_ROUNDS = 8  # path recomputations at most (chosen on the tuning split: 8 beat 4)
 MAX_NFEV = 12  # least_squares evaluations per round (each with a Jacobian)
 MAX_STEP_RATIO = 3.0
 FD_STEP = 1e-6  # forward-difference step, relative to the mechanism's size
