@@ -14,7 +14,13 @@ from textual.message import Message
 
 @dataclass(frozen=True)
 class RunSettings:
-    """What one engine run was asked for: the curve file, strategy, generator name, seed."""
+    """What one engine run is asked for.
+
+    curve: Path, the target curve file
+    strategy: str, the sampling strategy (one of engine.synthesis.sampling.STRATEGIES)
+    generator: str, the generator name ('model', 'retrieval', 'hybrid', ...)
+    seed: int or None, the run's random seed (None: the engine's default)
+    """
 
     curve: Path
     strategy: str
@@ -23,33 +29,65 @@ class RunSettings:
 
 
 class RunProgress(Message):
-    """A stage of a run ('loading generator', 'sampling 112 candidates'); coalesced."""
+    """A phase of a run; a newer RunProgress replaces a queued one (coalesced).
 
-    def __init__(self, run_id: int, text: str) -> None:
+    run_id: int, the run that posts it
+    text: str, the phase ('loading the model', 'generating', ...)
+    background: bool, the run already has a pool on screen and this is its further work (the
+        status line shows it)
+    """
+
+    def __init__(self, run_id: int, text: str, background: bool = False) -> None:
         super().__init__()
         self.run_id = run_id
         self.text = text
+        self.background = background
 
     def can_replace(self, message: Message) -> bool:
         return isinstance(message, RunProgress)
 
 
 class PoolReady(Message):
-    """A run finished: its synthesized `pool`, its `settings` and its `wall` time (s, the curve
-    load and generator included)."""
+    """A run's pools are ready.
 
-    def __init__(self, run_id: int, pool, settings: RunSettings, wall: float) -> None:
+    run_id: int, the run that posts it
+    pools: dict mode -> Pool, 'raw' (the generator's placements, the paper's pipeline) and
+        'aligned' (every candidate aligned to the target)
+    settings: RunSettings, what the run was asked for
+    wall: float, the run's wall time in seconds, the curve load and generator included
+    partial: bool, these are the model's candidates of a hybrid run, shown while the
+        retrieval database is built (the full pools follow)
+    """
+
+    def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float,
+                 partial: bool = False) -> None:
         super().__init__()
         self.run_id = run_id
-        self.pool = pool
+        self.pools = pools
         self.settings = settings
         self.wall = wall
+        self.partial = partial
 
 
-class RefineReady(Message):
-    """A refinement finished: the engine's refinement `report` (engine.synthesis.pipeline._refine)."""
+class Refined(Message):
+    """A refinement finished.
 
-    def __init__(self, run_id: int, report) -> None:
+    run_id: int, the run that posts it
+    mode: str, the pool it belongs to, 'raw' or 'aligned'
+    parent: int, the candidate id the refinement started from
+    part: dict or None, the refined candidate's fields (None: no improvement)
+    done: int, refinements of this batch finished so far
+    total: int, refinements in this batch
+    pick: bool, select the result if it scores better (the `r` key)
+    """
+
+    def __init__(self, run_id: int, mode: str, parent: int, part: dict | None, done: int,
+                 total: int, pick: bool) -> None:
         super().__init__()
         self.run_id = run_id
-        self.report = report
+        self.mode = mode
+        self.parent = parent
+        self.part = part
+        self.done = done
+        self.total = total
+        self.pick = pick

@@ -70,7 +70,7 @@ from engine.atomic import atomic_open
 from engine.model import tokens
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
-           "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval"]
+           "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
 
 VERSION = 2  # raised whenever the entries change (simulator, sampler): stale caches rebuild
 SEED = 20260404  # the database's seed (training runs default to seed 0, the valset 20260101)
@@ -198,6 +198,11 @@ def load_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = N
 _LOADED: dict[tuple[int, str], RetrievalGenerator] = {}
 
 
+def loaded() -> tuple[int, ...]:
+    """The database sizes this process has loaded (`get_retrieval`)."""
+    return tuple(n for n, _ in _LOADED)
+
+
 def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = None,
                   progress: Progress | None = None) -> RetrievalGenerator:
     """`load_retrieval`, once per process and cache file (what `generator="retrieval"` uses);
@@ -213,11 +218,17 @@ def get_retrieval(n: int | None = None, cache_dir: str | os.PathLike | None = No
 # ---- the generator -------------------------------------------------------------------------
 
 class RetrievalGenerator:
-    """Nearest-neighbour generator over a database (module doc). `record`: its provenance.
+    """Nearest-neighbour generator over a database of N entries (module doc); entry i is row i.
 
-    Attributes (entry i is row i): ctrl (N, 128) float32 features, closed (N,) bool, type_idx
-    (N,) int64, tokens (N, 19) int64, joints (N, 8, 2) float32 canonical, crank (N, 2)
-    float64 crank vectors."""
+    ctrl: (N, 128) float32, query features (the canonical control points, flattened)
+    closed: (N,) bool, the entry's curve is closed
+    type_idx: (N,) int64, index of the mechanism type in engine.TYPES
+    tokens: (N, 19) int64, the entry's DSL token sequence, PAD-padded
+    joints: (N, 8, 2) float32, canonical joints, NaN past the type's joint count
+    crank: (N, 2) float64, crank vectors joint 1 - joint 0, canonical units
+    sqnorm: (N,) float32, squared norms of the ctrl rows
+    record: dict, the database's provenance (version, seed, key, n, chunk, checksums)
+    """
 
     name = "retrieval"
 
