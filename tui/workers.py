@@ -96,7 +96,9 @@ class EngineRuns:
         gen = self._resolve(run_id, spec, worker)
         if worker.is_cancelled:
             return
-        engine.warm_up(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
+        if not getattr(self, "kernels_ready", False):  # the first run compiles or loads them
+            engine.warm_up(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
+            self.kernels_ready = True
         if worker.is_cancelled:
             return
         staged = spec is HYBRID and not isinstance(gen, list)
