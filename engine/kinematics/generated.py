@@ -10,7 +10,7 @@ given joints or the coupler alone; `_run_<type>` is one run of a block of LANES 
 import numpy as np
 from numba import njit, prange
 
-from engine.kinematics.kernel import (RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes,
+from engine.kinematics.lanes import (RRPR_TRAVEL, RRRP_MAX, RRRP_MIN, finish_block, load_lanes,
                                restart_lanes)
 
 LANES = 8

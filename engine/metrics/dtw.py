@@ -22,10 +22,20 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, uint64
 
 from engine.curves.geometry import is_closed
-from engine.metrics.dtw_invariant import _cyclic_values
+from engine.metrics.dtw_invariant import cyclic_values
+from engine.metrics.dtw_kernels import (
+    BAD_CANDIDATE,
+    BAD_TARGET,
+    FLAT_TARGET,
+    align_values,
+    batch_values,
+    bruteforce_values,
+    dtw_sq,
+    invariant_sq,
+    prepare,
+)
 from engine.runtime import run_chunks
 
 __all__ = [
@@ -64,7 +74,6 @@ class DTWAlignment:
 # validation, normalization
 # ----------------------------------------------------------------------------------------
 
-_OK, _BAD_TARGET, _BAD_CANDIDATE, _FLAT_TARGET = 0, 1, 2, 3
 
 
 def _as_curve(x, name: str) -> np.ndarray:
@@ -76,240 +85,12 @@ def _as_curve(x, name: str) -> np.ndarray:
 
 
 def _raise_status(status: int, what: str = "candidate") -> None:
-    if status == _BAD_TARGET:
+    if status == BAD_TARGET:
         raise ValueError("target contains non-finite values")
-    if status == _BAD_CANDIDATE:
+    if status == BAD_CANDIDATE:
         raise ValueError(f"{what} contains non-finite values")
-    if status == _FLAT_TARGET:
+    if status == FLAT_TARGET:
         raise ValueError("target curve has zero spread (all points equal); cannot normalize")
-
-
-@njit(cache=True, nogil=True)
-def _all_finite(p):
-    for i in range(p.shape[0]):
-        if not (np.isfinite(p[i, 0]) and np.isfinite(p[i, 1])):
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
-def _target_stats(t):
-    """(mean_x, mean_y, rms) of a (n, 2) target: rms = sqrt(var_x + var_y), population."""
-    n = t.shape[0]
-    sx = 0.0
-    sy = 0.0
-    for i in range(n):
-        sx += t[i, 0]
-        sy += t[i, 1]
-    mx = sx / n
-    my = sy / n
-    vx = 0.0
-    vy = 0.0
-    for i in range(n):
-        dx = t[i, 0] - mx
-        dy = t[i, 1] - my
-        vx += dx * dx
-        vy += dy * dy
-    return mx, my, np.sqrt((vx + vy) / n)
-
-
-@njit(cache=True, nogil=True)
-def _normalize(p, mx, my, rms):
-    """(k, 2) points -> normalized coordinates (x, y), each (k,): (p - mean) / rms."""
-    k = p.shape[0]
-    x = np.empty(k)
-    y = np.empty(k)
-    for i in range(k):
-        x[i] = (p[i, 0] - mx) / rms
-        y[i] = (p[i, 1] - my) / rms
-    return x, y
-
-
-@njit(cache=True, nogil=True)
-def _prepare(t, c):
-    """Validate and normalize a pair: (status, tx, ty, cx, cy), all by the target's stats."""
-    e = np.empty(0)
-    if not _all_finite(t):
-        return _BAD_TARGET, e, e, e, e
-    if not _all_finite(c):
-        return _BAD_CANDIDATE, e, e, e, e
-    mx, my, rms = _target_stats(t)
-    if not rms > 0.0:
-        return _FLAT_TARGET, e, e, e, e
-    tx, ty = _normalize(t, mx, my, rms)
-    cx, cy = _normalize(c, mx, my, rms)
-    return _OK, tx, ty, cx, cy
-
-
-# ----------------------------------------------------------------------------------------
-# numba kernels
-# ----------------------------------------------------------------------------------------
-
-
-@njit(cache=True, nogil=True)
-def _dtw_sq(tx, ty, cx, cy):
-    """Squared DTW cost of the (n,) target against the (m,) candidate coordinates.
-
-    Anti-diagonal sweep: buffer slot i + 1 of diagonal k holds D(i, k - i); slot 0 and the
-    slot past the diagonal's end are +inf, so the inner loop needs no branches.
-    """
-    n = tx.shape[0]
-    m = cx.shape[0]
-    inf = np.inf
-    rx = np.empty(m)
-    ry = np.empty(m)
-    for p in range(m):  # reversed candidate: column k - i is contiguous in i
-        rx[p] = cx[m - 1 - p]
-        ry[p] = cy[m - 1 - p]
-    buf = np.full((3, n + 2), inf)
-    dx = tx[0] - cx[0]
-    dy = ty[0] - cy[0]
-    buf[1, 1] = dx * dx + dy * dy
-    one = uint64(1)
-    c0 = 0  # diagonal k
-    c1 = 1  # diagonal k - 1
-    c2 = 2  # diagonal k - 2
-    for k in range(1, n + m - 1):
-        lo = k - m + 1
-        if lo < 0:
-            lo = 0
-        hi = k
-        if hi > n - 1:
-            hi = n - 1
-        d0 = buf[c0]
-        d1 = buf[c1]
-        d2 = buf[c2]
-        ulo = uint64(lo)
-        uoff = uint64(m - 1 - k + lo)
-        for t in range(hi - lo + 1):
-            ut = uint64(t)
-            i = ulo + ut
-            p = uoff + ut
-            ex = tx[i] - rx[p]
-            ey = ty[i] - ry[p]
-            a = d1[i]  # (i-1, j)
-            b = d1[i + one]  # (i, j-1)
-            c = d2[i]  # (i-1, j-1)
-            s = a if a < b else b
-            s = s if s < c else c
-            d0[i + one] = s + (ex * ex + ey * ey)
-        d0[hi + 2] = inf
-        tmp = c2
-        c2 = c1
-        c1 = c0
-        c0 = tmp
-    return buf[c1, n]
-
-
-@njit(cache=True, nogil=True)
-def _nearest_start(tx, ty, cx, cy):
-    """Index of the (m,) candidate point nearest the target's first point: the first guess."""
-    best = np.inf
-    g = 0
-    for j in range(cx.shape[0]):
-        ex = tx[0] - cx[j]
-        ey = ty[0] - cy[j]
-        d = ex * ex + ey * ey
-        if d < best:
-            best = d
-            g = j
-    return g
-
-
-@njit(cache=True, nogil=True)
-def _rolled_values(tx, ty, cx, cy, vals, bound):
-    """`_cyclic_values` with pruning, solved from the shift nearest the target's start.
-
-    The candidate is rolled so that its first full DP is the likely best shift (a tight
-    bound early); vals[k] is still indexed by the shift of the unrolled candidate.
-    """
-    m = cx.shape[0]
-    g = _nearest_start(tx, ty, cx, cy)
-    sx = np.empty(m)
-    sy = np.empty(m)
-    for j in range(m):
-        sx[j] = cx[(j + g) % m]
-        sy[j] = cy[(j + g) % m]
-    rolled = np.empty(m)
-    _cyclic_values(tx, ty, sx, sy, rolled, bound, m > 0)  # True as a runtime value
-    for k in range(m):
-        vals[(k + g) % m] = rolled[k]
-
-
-@njit(cache=True, nogil=True)
-def _invariant_sq(tx, ty, cx, cy, closed, out):
-    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
-
-    Ties go to the forward direction, then the smallest shift (a pruned shift is strictly
-    worse than the minimum, so it never hides a tie).
-    """
-    m = cx.shape[0]
-    rcx = cx[::-1].copy()
-    rcy = cy[::-1].copy()
-    if not closed:
-        f = _dtw_sq(tx, ty, cx, cy)
-        r = _dtw_sq(tx, ty, rcx, rcy)
-        out[0] = f if f <= r else r
-        out[1] = 0.0
-        out[2] = 0.0 if f <= r else 1.0
-        return
-    vals = np.empty(m)
-    best = np.inf
-    _rolled_values(tx, ty, cx, cy, vals, np.inf)
-    for k in range(m):
-        if vals[k] < best:
-            best = vals[k]
-            out[1] = k
-            out[2] = 0.0
-    _rolled_values(tx, ty, rcx, rcy, vals, best)
-    for k in range(m):
-        if vals[k] < best:
-            best = vals[k]
-            out[1] = k
-            out[2] = 1.0
-    out[0] = best
-
-
-@njit(cache=True, nogil=True)
-def _bruteforce_values(tx, ty, cx, cy, vals):
-    """vals[k] = squared plain DTW against the candidate rolled by -k (one plain DP each)."""
-    m = cx.shape[0]
-    sx = np.empty(m)
-    sy = np.empty(m)
-    for k in range(m):
-        for j in range(m):
-            sx[j] = cx[(j + k) % m]
-            sy[j] = cy[(j + k) % m]
-        vals[k] = _dtw_sq(tx, ty, sx, sy)
-
-
-@njit(cache=True, nogil=True)
-def _batch(tx, ty, fx, fy, offsets, invariant, closed, out):
-    """out[c] = (plain or invariant) DTW of the target against flat candidate c, the rows
-    offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only). Serial:
-    `run_chunks` runs it on row ranges in threads."""
-    for c in range(out.shape[0]):
-        s = offsets[c]
-        e = offsets[c + 1]
-        if invariant:
-            res = np.empty(3)
-            _invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
-            out[c] = np.sqrt(res[0])
-        else:
-            out[c] = np.sqrt(_dtw_sq(tx, ty, fx[s:e], fy[s:e]))
-
-
-@njit(cache=True, nogil=True)
-def _align_batch(tx, ty, fx, fy, offsets, closed, out):
-    """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`_batch`'s rows)."""
-    for c in range(out.shape[0]):
-        s = offsets[c]
-        e = offsets[c + 1]
-        res = np.empty(3)
-        _invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
-        out[c, 0] = np.sqrt(res[0])
-        out[c, 1] = res[1]
-        out[c, 2] = res[2]
 
 
 # ----------------------------------------------------------------------------------------
@@ -321,7 +102,7 @@ def _prepare_pair(target, candidate):
     """(c, tx, ty, cx, cy): the validated raw candidate and the normalized pair."""
     t = _as_curve(target, "target")
     c = _as_curve(candidate, "candidate")
-    status, tx, ty, cx, cy = _prepare(t, c)
+    status, tx, ty, cx, cy = prepare(t, c)
     _raise_status(status)
     return c, tx, ty, cx, cy
 
@@ -345,9 +126,9 @@ def dtw(target, candidate, invariant: bool = False, closed: bool | None = None) 
     """
     c, tx, ty, cx, cy = _prepare_pair(target, candidate)
     if not invariant:
-        return float(np.sqrt(_dtw_sq(tx, ty, cx, cy)))
+        return float(np.sqrt(dtw_sq(tx, ty, cx, cy)))
     out = np.empty(3)
-    _invariant_sq(tx, ty, cx, cy, _resolve_closed(closed, c), out)
+    invariant_sq(tx, ty, cx, cy, _resolve_closed(closed, c), out)
     return float(np.sqrt(out[0]))
 
 
@@ -359,7 +140,7 @@ def dtw_align(target, candidate, closed: bool | None = None) -> DTWAlignment:
     c, tx, ty, cx, cy = _prepare_pair(target, candidate)
     is_closed = _resolve_closed(closed, c)
     out = np.empty(3)
-    _invariant_sq(tx, ty, cx, cy, is_closed, out)
+    invariant_sq(tx, ty, cx, cy, is_closed, out)
     return DTWAlignment(float(np.sqrt(out[0])), int(out[1]), bool(out[2] > 0.5), is_closed)
 
 
@@ -372,7 +153,7 @@ def dtw_shift_values(target, candidate, reversed: bool = False) -> np.ndarray:
     if reversed:
         cx, cy = cx[::-1].copy(), cy[::-1].copy()
     vals = np.empty(c.shape[0])
-    _cyclic_values(tx, ty, cx, cy, vals, np.inf, False)
+    cyclic_values(tx, ty, cx, cy, vals, np.inf, False)
     return np.sqrt(vals)
 
 
@@ -385,12 +166,12 @@ def dtw_invariant_bruteforce(target, candidate, closed: bool | None = None) -> f
     rx = cx[::-1].copy()
     ry = cy[::-1].copy()
     if not _resolve_closed(closed, c):
-        return float(np.sqrt(min(_dtw_sq(tx, ty, cx, cy), _dtw_sq(tx, ty, rx, ry))))
+        return float(np.sqrt(min(dtw_sq(tx, ty, cx, cy), dtw_sq(tx, ty, rx, ry))))
     m = c.shape[0]
     fwd = np.empty(m)
     rev = np.empty(m)
-    _bruteforce_values(tx, ty, cx, cy, fwd)
-    _bruteforce_values(tx, ty, rx, ry, rev)
+    bruteforce_values(tx, ty, cx, cy, fwd)
+    bruteforce_values(tx, ty, rx, ry, rev)
     return float(np.sqrt(min(fwd.min(), rev.min())))
 
 
@@ -424,13 +205,13 @@ def dtw_batch(
     t = _as_curve(target, "target")
     flat, offsets = _pack(candidates)
     n_c = offsets.shape[0] - 1
-    status, tx, ty, fx, fy = _prepare(t, flat)
+    status, tx, ty, fx, fy = prepare(t, flat)
     _raise_status(status, "candidates")
     out = np.empty(n_c)
     if n_c == 0:
         return out
     flags = _closed_flags(closed, flat, offsets) if invariant else np.zeros(n_c, dtype=np.bool_)
-    run_chunks(lambda lo, hi: _batch(tx, ty, fx, fy, offsets[lo:hi + 1], bool(invariant),
+    run_chunks(lambda lo, hi: batch_values(tx, ty, fx, fy, offsets[lo:hi + 1], bool(invariant),
                                      flags[lo:hi], out[lo:hi]), n_c)
     return out
 
@@ -455,11 +236,11 @@ def dtw_align_batch(target, candidates, closed=None) -> tuple[np.ndarray, np.nda
     t = _as_curve(target, "target")
     flat, offsets = _pack(candidates)
     n_c = offsets.shape[0] - 1
-    status, tx, ty, fx, fy = _prepare(t, flat)
+    status, tx, ty, fx, fy = prepare(t, flat)
     _raise_status(status, "candidates")
     out = np.empty((n_c, 3))
     if n_c:
         flags = _closed_flags(closed, flat, offsets)
-        run_chunks(lambda lo, hi: _align_batch(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
+        run_chunks(lambda lo, hi: align_values(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
                                                out[lo:hi]), n_c)
     return out[:, 0].copy(), out[:, 1].astype(np.int64), out[:, 2] > 0.5

@@ -1,7 +1,7 @@
 """Exact cyclic-shift DTW kernels: Maes' divide and conquer on the doubled grid.
 
 Used by `engine.metrics.dtw` for the invariant DTW of a closed candidate (same normalization and DTW
-definition as there; all inputs are normalized coordinates). `_cyclic_values` computes the
+definition as there; all inputs are normalized coordinates). `cyclic_values` computes the
 squared DTW of the target against every cyclic shift of the candidate.
 
 The kernel is Maes' divide and conquer for cyclic alignment (M. Maes, "On a cyclic
@@ -277,7 +277,7 @@ def _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
 
 
 @njit(cache=True, nogil=True)
-def _cyclic_values(tx, ty, cx, cy, vals, bound, prune):
+def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m.
 
     Maes' divide and conquer on the doubled grid (module docstring) over "pivot" shifts

@@ -1,0 +1,247 @@
+"""The DTW kernels (numba): validation and normalization of a pair, the plain DP, the
+invariant minimum over start shifts and directions, and their batches.
+
+Coordinates are normalized by the target's mean and RMS radius sqrt(var_x + var_y) before any
+DP (`prepare`); a status code reports a bad input (`engine.metrics.dtw` raises on it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, uint64
+
+from engine.metrics.dtw_invariant import cyclic_values
+
+OK, BAD_TARGET, BAD_CANDIDATE, FLAT_TARGET = 0, 1, 2, 3  # prepare's status codes
+
+__all__ = ["BAD_CANDIDATE", "BAD_TARGET", "FLAT_TARGET", "OK", "align_values", "all_finite",
+           "batch_values", "bruteforce_values", "dtw_sq", "invariant_sq", "nearest_start", "normalize",
+           "prepare", "rolled_values", "target_stats"]
+
+
+@njit(cache=True, nogil=True)
+def all_finite(p):
+    for i in range(p.shape[0]):
+        if not (np.isfinite(p[i, 0]) and np.isfinite(p[i, 1])):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def target_stats(t):
+    """(mean_x, mean_y, rms) of a (n, 2) target: rms = sqrt(var_x + var_y), population."""
+    n = t.shape[0]
+    sx = 0.0
+    sy = 0.0
+    for i in range(n):
+        sx += t[i, 0]
+        sy += t[i, 1]
+    mx = sx / n
+    my = sy / n
+    vx = 0.0
+    vy = 0.0
+    for i in range(n):
+        dx = t[i, 0] - mx
+        dy = t[i, 1] - my
+        vx += dx * dx
+        vy += dy * dy
+    return mx, my, np.sqrt((vx + vy) / n)
+
+
+@njit(cache=True, nogil=True)
+def normalize(p, mx, my, rms):
+    """(k, 2) points -> normalized coordinates (x, y), each (k,): (p - mean) / rms."""
+    k = p.shape[0]
+    x = np.empty(k)
+    y = np.empty(k)
+    for i in range(k):
+        x[i] = (p[i, 0] - mx) / rms
+        y[i] = (p[i, 1] - my) / rms
+    return x, y
+
+
+@njit(cache=True, nogil=True)
+def prepare(t, c):
+    """Validate and normalize a pair: (status, tx, ty, cx, cy), all by the target's stats."""
+    e = np.empty(0)
+    if not all_finite(t):
+        return BAD_TARGET, e, e, e, e
+    if not all_finite(c):
+        return BAD_CANDIDATE, e, e, e, e
+    mx, my, rms = target_stats(t)
+    if not rms > 0.0:
+        return FLAT_TARGET, e, e, e, e
+    tx, ty = normalize(t, mx, my, rms)
+    cx, cy = normalize(c, mx, my, rms)
+    return OK, tx, ty, cx, cy
+
+
+# ----------------------------------------------------------------------------------------
+# numba kernels
+# ----------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def dtw_sq(tx, ty, cx, cy):
+    """Squared DTW cost of the (n,) target against the (m,) candidate coordinates.
+
+    Anti-diagonal sweep: buffer slot i + 1 of diagonal k holds D(i, k - i); slot 0 and the
+    slot past the diagonal's end are +inf, so the inner loop needs no branches.
+    """
+    n = tx.shape[0]
+    m = cx.shape[0]
+    inf = np.inf
+    rx = np.empty(m)
+    ry = np.empty(m)
+    for p in range(m):  # reversed candidate: column k - i is contiguous in i
+        rx[p] = cx[m - 1 - p]
+        ry[p] = cy[m - 1 - p]
+    buf = np.full((3, n + 2), inf)
+    dx = tx[0] - cx[0]
+    dy = ty[0] - cy[0]
+    buf[1, 1] = dx * dx + dy * dy
+    one = uint64(1)
+    c0 = 0  # diagonal k
+    c1 = 1  # diagonal k - 1
+    c2 = 2  # diagonal k - 2
+    for k in range(1, n + m - 1):
+        lo = k - m + 1
+        if lo < 0:
+            lo = 0
+        hi = k
+        if hi > n - 1:
+            hi = n - 1
+        d0 = buf[c0]
+        d1 = buf[c1]
+        d2 = buf[c2]
+        ulo = uint64(lo)
+        uoff = uint64(m - 1 - k + lo)
+        for t in range(hi - lo + 1):
+            ut = uint64(t)
+            i = ulo + ut
+            p = uoff + ut
+            ex = tx[i] - rx[p]
+            ey = ty[i] - ry[p]
+            a = d1[i]  # (i-1, j)
+            b = d1[i + one]  # (i, j-1)
+            c = d2[i]  # (i-1, j-1)
+            s = a if a < b else b
+            s = s if s < c else c
+            d0[i + one] = s + (ex * ex + ey * ey)
+        d0[hi + 2] = inf
+        tmp = c2
+        c2 = c1
+        c1 = c0
+        c0 = tmp
+    return buf[c1, n]
+
+
+@njit(cache=True, nogil=True)
+def nearest_start(tx, ty, cx, cy):
+    """Index of the (m,) candidate point nearest the target's first point: the first guess."""
+    best = np.inf
+    g = 0
+    for j in range(cx.shape[0]):
+        ex = tx[0] - cx[j]
+        ey = ty[0] - cy[j]
+        d = ex * ex + ey * ey
+        if d < best:
+            best = d
+            g = j
+    return g
+
+
+@njit(cache=True, nogil=True)
+def rolled_values(tx, ty, cx, cy, vals, bound):
+    """`cyclic_values` with pruning, solved from the shift nearest the target's start.
+
+    The candidate is rolled so that its first full DP is the likely best shift (a tight
+    bound early); vals[k] is still indexed by the shift of the unrolled candidate.
+    """
+    m = cx.shape[0]
+    g = nearest_start(tx, ty, cx, cy)
+    sx = np.empty(m)
+    sy = np.empty(m)
+    for j in range(m):
+        sx[j] = cx[(j + g) % m]
+        sy[j] = cy[(j + g) % m]
+    rolled = np.empty(m)
+    cyclic_values(tx, ty, sx, sy, rolled, bound, m > 0)  # True as a runtime value
+    for k in range(m):
+        vals[(k + g) % m] = rolled[k]
+
+
+@njit(cache=True, nogil=True)
+def invariant_sq(tx, ty, cx, cy, closed, out):
+    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
+
+    Ties go to the forward direction, then the smallest shift (a pruned shift is strictly
+    worse than the minimum, so it never hides a tie).
+    """
+    m = cx.shape[0]
+    rcx = cx[::-1].copy()
+    rcy = cy[::-1].copy()
+    if not closed:
+        f = dtw_sq(tx, ty, cx, cy)
+        r = dtw_sq(tx, ty, rcx, rcy)
+        out[0] = f if f <= r else r
+        out[1] = 0.0
+        out[2] = 0.0 if f <= r else 1.0
+        return
+    vals = np.empty(m)
+    best = np.inf
+    rolled_values(tx, ty, cx, cy, vals, np.inf)
+    for k in range(m):
+        if vals[k] < best:
+            best = vals[k]
+            out[1] = k
+            out[2] = 0.0
+    rolled_values(tx, ty, rcx, rcy, vals, best)
+    for k in range(m):
+        if vals[k] < best:
+            best = vals[k]
+            out[1] = k
+            out[2] = 1.0
+    out[0] = best
+
+
+@njit(cache=True, nogil=True)
+def bruteforce_values(tx, ty, cx, cy, vals):
+    """vals[k] = squared plain DTW against the candidate rolled by -k (one plain DP each)."""
+    m = cx.shape[0]
+    sx = np.empty(m)
+    sy = np.empty(m)
+    for k in range(m):
+        for j in range(m):
+            sx[j] = cx[(j + k) % m]
+            sy[j] = cy[(j + k) % m]
+        vals[k] = dtw_sq(tx, ty, sx, sy)
+
+
+@njit(cache=True, nogil=True)
+def batch_values(tx, ty, fx, fy, offsets, invariant, closed, out):
+    """out[c] = (plain or invariant) DTW of the target against flat candidate c, the rows
+    offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only). Serial:
+    `run_chunks` runs it on row ranges in threads."""
+    for c in range(out.shape[0]):
+        s = offsets[c]
+        e = offsets[c + 1]
+        if invariant:
+            res = np.empty(3)
+            invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
+            out[c] = np.sqrt(res[0])
+        else:
+            out[c] = np.sqrt(dtw_sq(tx, ty, fx[s:e], fy[s:e]))
+
+
+@njit(cache=True, nogil=True)
+def align_values(tx, ty, fx, fy, offsets, closed, out):
+    """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`batch_values`'s rows)."""
+    for c in range(out.shape[0]):
+        s = offsets[c]
+        e = offsets[c + 1]
+        res = np.empty(3)
+        invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
+        out[c, 0] = np.sqrt(res[0])
+        out[c, 1] = res[1]
+        out[c, 2] = res[2]
