@@ -45,9 +45,10 @@ seed. Results do not depend on the number of numba threads.
 
 Every type simulates on its fused kernel (`engine.kinematics.generated`, `fused=True`
 whatever the batch size; `sample_chunk(fused=False)`: the generic kernel, the same samples).
-Numba threads parallelize each simulator call but not the numpy work between the calls; `stream(workers=N)` makes whole chunks in N processes instead (the
-same chunks). Under numba's OpenMP layer its threads busy-wait between the simulator calls and
-slow the serial numpy work between them: run with NUMBA_THREADING_LAYER=workqueue. Rates:
+Numba threads parallelize each simulator call but not the numpy work between the calls;
+`stream(workers=N)` makes whole chunks in N processes instead (the same chunks). Under numba's
+OpenMP layer its threads busy-wait between the simulator calls and slow the serial numpy work
+between them: run with NUMBA_THREADING_LAYER=workqueue. Rates:
 `python bench/bench_dataset.py`.
 """
 
