@@ -271,7 +271,8 @@ def model_file(tmp_path_factory):
 
 def test_cli_evaluate_and_figures(study, model_file, tmp_path, capsys):
     out, _, _ = study
-    args = ["evaluate", "--model", str(model_file), "--workers", "1", "--out", str(tmp_path)]
+    args = ["evaluate", "--generator", "model", "--model", str(model_file), "--workers", "1",
+            "--out", str(tmp_path)]
     assert main([*args, "--samples", str(N)]) == 0
     text = capsys.readouterr().out
     assert "combined: curve, median DTW" in text and "candidates/s" in text

@@ -318,7 +318,8 @@ def _run(argv) -> int:
 
 def test_cli_writes_csv_and_json(model_file, tmp_path, capsys):
     out_csv, out_json = tmp_path / "pool.csv", tmp_path / "pool.json"
-    rc = _run(["select", CLOSED_CURVE, "--model", model_file, "--strategy", "affine", "--preset",
+    rc = _run(["select", CLOSED_CURVE, "--generator", "model", "--model", model_file, "--strategy", "affine",
+               "--preset",
                "smooth", "--csv", out_csv, "--json", out_json])
     assert rc == 0
     assert "Pareto set" in capsys.readouterr().out
@@ -341,7 +342,8 @@ def test_cli_writes_csv_and_json(model_file, tmp_path, capsys):
 
 
 def test_cli_json_to_stdout_only(model_file, capsys):
-    rc = _run(["select", OPEN_CURVE, "--model", model_file, "--strategy", "crank", "--json", "-",
+    rc = _run(["select", OPEN_CURVE, "--generator", "model", "--model", model_file, "--strategy", "crank",
+               "--json", "-",
                "--selected-only", "--weight", "0.7", "--seed", "3"])
     assert rc == 0
     out, err = capsys.readouterr()

@@ -241,7 +241,8 @@ def test_cli_select_with_retrieval(small_default, tmp_path, capsys):
     out = tmp_path / "pool.json"
     assert main(["select", str(CLOSED_CURVE), "--generator", "retrieval", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
-    assert len(data["candidates"]) == 112
+    generated = [c for c in data["candidates"] if c["strategy"] != "refined"]
+    assert len(generated) == 112 and len(data["candidates"]) - len(generated) <= 3  # the top 3 refined
     capsys.readouterr()
     assert main(["select", str(CLOSED_CURVE), "--generator", "retrieval", "--model", "x.pt"]) == 2
     assert "--model" in capsys.readouterr().err
@@ -256,7 +257,8 @@ def test_cli_shows_a_progress_bar_when_building(tmp_path):
                          timeout=120, check=False)
     assert res.returncode == 0, res.stderr
     assert "building the retrieval database" in res.stderr
-    assert len(json.loads(res.stdout)["candidates"]) == 56  # stdout holds the JSON only
+    cands = json.loads(res.stdout)["candidates"]  # stdout holds the JSON only
+    assert len([c for c in cands if c["strategy"] != "refined"]) == 56
     assert rt.cache_path(300, tmp_path).is_file()
 
 
