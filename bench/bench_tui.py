@@ -9,7 +9,9 @@ cycle 1 2 3 after each was pressed once (the plots have drawn each pick before);
 the first press of 3 and of 1 (nothing drawn before); "alpha" steps alpha down 0.5 -> 0.0 (a
 new Pareto plot every step). Peer: none (the figures are compared with the budget); the
 machine's load average is printed beside them.
-Run: python bench/bench_tui.py [--presses N] [--generator model|retrieval] [--profile]
+Run: python bench/bench_tui.py [--presses N] [--generator model|retrieval|hybrid] [--profile];
+with a fresh NUMBA_CACHE_DIR, "start-up" is the first screen on a fresh numba cache (the first
+size only: the second finds the kernels compiled).
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ async def _redraws(app, pilot, keys) -> tuple[list[float], list[float]]:
 
 
 async def _measure(size, presses: int, generator: str, profile: cProfile.Profile | None) -> dict:
-    app = SmoothSynthApp(generator=generator, seed=0)
+    app = SmoothSynthApp(generator=generator, seed=0, refine=0)
     async with app.run_test(size=size) as pilot:
         await _idle(app, pilot)
         while "first_screen" not in app.timings:
@@ -106,7 +108,7 @@ def _ms(xs) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presses", type=int, default=9, help="preset presses (median)")
-    ap.add_argument("--generator", default="model", choices=("model", "retrieval"))
+    ap.add_argument("--generator", default="model", choices=("model", "retrieval", "hybrid"))
     ap.add_argument("--profile", action="store_true", help="cProfile the preset presses")
     args = ap.parse_args()
     import torch

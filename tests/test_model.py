@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 import torch
 
+from engine.model.checkpoint import load_model
 from engine.model.decoding import N_JOINTS, generate_tokens
 from engine.model.network import MechTransformer, ModelConfig
+from engine.model.objective import lr_factor
 from engine.model.tokens import (
     BOS,
     COORD_OFFSET,
@@ -26,8 +28,6 @@ from engine.model.train import (
     CKPT_NAME,
     MODEL_NAME,
     _flush_denormal_on,
-    load_model,
-    lr_factor,
     train,
 )
 
