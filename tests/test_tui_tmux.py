@@ -81,6 +81,15 @@ class Tmux:
         subprocess.run(["tmux", "-L", self.socket, "kill-server"], capture_output=True, check=False)
 
 
+def _quit(tm: Tmux, rc: Path) -> None:
+    """q, then wait until the app has exited and written its status to rc."""
+    tm.keys("q")
+    t1 = time.monotonic()
+    while not rc.exists() or not rc.read_text().strip():
+        assert time.monotonic() - t1 < 30, f"smoothsynth did not exit; the screen:\n{tm.screen()}"
+        time.sleep(0.1)
+
+
 def _command(model: Path, rc: Path) -> str:
     script = Path(sys.executable).with_name("smoothsynth")
     exe = str(script) if script.exists() else f"{sys.executable} -m tui.cli"
@@ -115,11 +124,7 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
             tm.keys("Enter")
             tm.wait_for("wrote")
             tm.wait_gone("wrote", timeout=15)  # the notification times out
-        tm.keys("q")
-        t1 = time.monotonic()
-        while not rc.exists() or not rc.read_text().strip():
-            assert time.monotonic() - t1 < 30, f"smoothsynth did not exit; the screen:\n{tm.screen()}"
-            time.sleep(0.1)
+        _quit(tm, rc)
     finally:
         tm.kill()
     print(f"tmux: start-up to a full screen {startup:.1f} s")
@@ -164,11 +169,7 @@ def test_mechanism_view_animates_in_tmux(tmp_path):
         paused = tm.screen()
         time.sleep(0.3)
         still = tm.screen()
-        tm.keys("q")
-        t1 = time.monotonic()
-        while not rc.exists() or not rc.read_text().strip():
-            assert time.monotonic() - t1 < 30, f"smoothsynth did not exit; the screen:\n{tm.screen()}"
-            time.sleep(0.1)
+        _quit(tm, rc)
     finally:
         tm.kill()
     assert first != second or second != third, first

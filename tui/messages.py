@@ -75,19 +75,19 @@ class Refined(Message):
     run_id: int, the run that posts it
     mode: str, the pool it belongs to, 'raw' or 'aligned'
     parent: int, the candidate id the refinement started from
-    part: dict or None, the refined candidate's fields (None: no improvement)
+    refined: engine.synthesis.fidelity.RefinedMechanism or None (None: no improvement)
     done: int, refinements of this batch finished so far
     total: int, refinements in this batch
     pick: bool, select the result if it scores better (the `r` key)
     """
 
-    def __init__(self, run_id: int, mode: str, parent: int, part: dict | None, done: int,
+    def __init__(self, run_id: int, mode: str, parent: int, refined, done: int,
                  total: int, pick: bool) -> None:
         super().__init__()
         self.run_id = run_id
         self.mode = mode
         self.parent = parent
-        self.part = part
+        self.refined = refined
         self.done = done
         self.total = total
         self.pick = pick

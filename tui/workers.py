@@ -131,7 +131,7 @@ class EngineRuns:
 
     def _refine_top(self, run_id: int, pool, worker) -> None:
         """Refine the pool's top `refine_k` candidates, posting each result (worker thread)."""
-        from engine.synthesis.fidelity import refine_order, refine_part
+        from engine.synthesis.fidelity import refine_one, refine_order
 
         order = refine_order(pool)[: self.refine_k] if self.refine_k else []
         if not order:  # nothing to refine: say so, so the status line stops waiting
@@ -139,8 +139,8 @@ class EngineRuns:
         for done, index in enumerate(order, 1):
             if worker.is_cancelled:
                 return
-            part = refine_part(pool, index)
-            self.post_message(Refined(run_id, "aligned", pool.candidates[index].id, part, done,
+            refined = refine_one(pool, index)
+            self.post_message(Refined(run_id, "aligned", pool.candidates[index].id, refined, done,
                                       len(order), pick=False))
 
     # ---- one refinement (r) ----------------------------------------------------------------
@@ -157,11 +157,11 @@ class EngineRuns:
 
     @work(thread=True, exclusive=True, group="refine", exit_on_error=False)
     def _refine_one(self, run_id: int, mode: str, pool, index: int):
-        from engine.synthesis.fidelity import refine_part
+        from engine.synthesis.fidelity import refine_one
 
-        part = refine_part(pool, index)
+        refined = refine_one(pool, index)
         if not get_current_worker().is_cancelled:
-            self.post_message(Refined(run_id, mode, pool.candidates[index].id, part, 1, 1, pick=True))
+            self.post_message(Refined(run_id, mode, pool.candidates[index].id, refined, 1, 1, pick=True))
 
     # ---- messages --------------------------------------------------------------------------
 
@@ -204,9 +204,11 @@ class EngineRuns:
         done = message.done == message.total
         self.refining = "" if done else f"refining {message.done}/{message.total}"
         new_id = None
-        if message.part is not None:
-            new_id = base.next_id()
-            self.base_pools[message.mode] = base.extended([{**message.part, "id": new_id}])
+        if message.refined is not None:
+            from engine.synthesis.fidelity import add_refined
+
+            self.base_pools[message.mode], new = add_refined(base, message.refined)
+            new_id = new.id
         if message.pick:
             self._picked_refinement(message, new_id)
         if message.mode == self.mode and new_id is not None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +31,8 @@ from engine.synthesis.alignment import align_batch
 from engine.synthesis.pool import Candidate, Pool, read_only
 from engine.synthesis.refinement import Refinement, refine
 
-__all__ = ["DEFAULT_REFINE", "align_parts", "refine_candidate", "refine_order", "refine_part", "refine_pool"]
+__all__ = ["DEFAULT_REFINE", "RefinedMechanism", "add_refined", "align_parts", "refine_candidate", "refine_one",
+           "refine_order", "refine_pool"]
 
 DEFAULT_REFINE = 3
 """Candidates the product refines after each pool (`smoothsynth select`, the TUI)."""
@@ -99,21 +101,27 @@ def _ranges(pool: Pool) -> tuple[tuple[float, float], tuple[float, float]]:
     return ((float(pool.dtw.min()), float(np.ptp(pool.dtw))), (float(loss.min()), float(np.ptp(loss))))
 
 
-def _refined_part(pool: Pool, parent: Candidate, r: Refinement, cid: int) -> dict:
-    """A refined mechanism as a candidate's fields (its parent's grid point and generator)."""
-    poses = simulate(r.mech_type, r.joints, steps=pool.steps).poses
-    sm, sp, ta = extra_metrics(r.trajectory, poses, r.mech_type, pool.steps)
-    return {"id": cid, "strategy": "refined", "params": parent.params,
-            "mechanism": Mechanism(r.mech_type, np.array(r.joints)), "trajectory": r.trajectory,
-            "closed": r.closed, "dtw": r.dtw, "cv_s": r.cv_s, "j_hat": r.j_hat,
-            "speed_metric": sm, "sparc": sp, "transmission_angle": ta,
-            "generator": parent.generator, "dtw_raw": parent.dtw_raw, "parent": parent.id}
+@dataclass(frozen=True, eq=False)
+class RefinedMechanism:
+    """A refinement of one candidate of a pool, ready to join it (`add_refined`).
+
+    parent: the id of the candidate it started from.
+    refinement: the least-squares result (joints, trajectory, closed, dtw, cv_s, j_hat, ...).
+    speed_metric: mean / peak speed of its coupler path (None where undefined).
+    sparc: SPARC of its speed profile (None where undefined).
+    transmission_angle: minimum transmission angle in degrees (RRRR only, else None).
+    """
+
+    parent: int
+    refinement: Refinement
+    speed_metric: float | None
+    sparc: float | None
+    transmission_angle: float | None
 
 
-def refine_part(pool: Pool, index: int) -> dict | None:
-    """Refine pool.candidates[index] for the pool's weights: the refined mechanism as a
-    candidate's fields (id `pool.next_id()`), or None when refinement does not lower its score
-    or the mechanism cannot be refined. The pool itself is not changed."""
+def refine_one(pool: Pool, index: int) -> RefinedMechanism | None:
+    """Refine pool.candidates[index] for the pool's weights and ranges; None when refinement
+    does not lower its score or the mechanism cannot be refined. The pool is not changed."""
     parent = pool.candidates[index]
     dtw_range, loss_range = _ranges(pool)
     try:
@@ -124,17 +132,34 @@ def refine_part(pool: Pool, index: int) -> dict | None:
         return None
     if not (r.improved and math.isfinite(r.dtw) and math.isfinite(r.l_smooth)):
         return None
-    return _refined_part(pool, parent, r, pool.next_id())
+    poses = simulate(r.mech_type, r.joints, steps=pool.steps).poses
+    sm, sp, ta = extra_metrics(r.trajectory, poses, r.mech_type, pool.steps)
+    return RefinedMechanism(parent.id, r, sm, sp, ta)
+
+
+def add_refined(pool: Pool, refined: RefinedMechanism) -> tuple[Pool, Candidate]:
+    """(the pool with the refined mechanism as a candidate, id `pool.next_id()`, of strategy
+    'refined' with its parent's grid point and generator, selected again; the new candidate).
+    ValueError when the pool holds no candidate with the refinement's parent id."""
+    parent = next((c for c in pool.candidates if c.id == refined.parent), None)
+    if parent is None:
+        raise ValueError(f"the pool holds no candidate #{refined.parent}")
+    r, cid = refined.refinement, pool.next_id()
+    new = pool.extended([{
+        "id": cid, "strategy": "refined", "params": parent.params,
+        "mechanism": Mechanism(r.mech_type, np.array(r.joints)), "trajectory": r.trajectory,
+        "closed": r.closed, "dtw": r.dtw, "cv_s": r.cv_s, "j_hat": r.j_hat,
+        "speed_metric": refined.speed_metric, "sparc": refined.sparc,
+        "transmission_angle": refined.transmission_angle, "generator": parent.generator,
+        "dtw_raw": parent.dtw_raw, "parent": parent.id}])
+    return new, next(c for c in new.candidates if c.id == cid)
 
 
 def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
-    """Refine pool.candidates[index] (`refine_part`): (the pool with the refined candidate
+    """Refine pool.candidates[index] (`refine_one`): (the pool with the refined candidate
     added and selected again, the new candidate), or (pool, None)."""
-    part = refine_part(pool, index)
-    if part is None:
-        return pool, None
-    new = pool.extended([part])
-    return new, next(c for c in new.candidates if c.id == part["id"])
+    refined = refine_one(pool, index)
+    return (pool, None) if refined is None else add_refined(pool, refined)
 
 
 def refine_pool(pool: Pool, k: int = DEFAULT_REFINE,
