@@ -115,8 +115,14 @@ def test_smoothsynth_in_tmux_at_80x24(tmp_path):
         tm.keys("3")
         tm.wait_for("smooth w_c 0")
         for path in (out, drawing):
-            tm.keys("e")
-            tm.wait_for(".svg / .dxf")
+            for attempt in range(3):  # a key pressed as a toast closes can be lost: press again
+                tm.keys("e")
+                try:
+                    tm.wait_for(".svg / .dxf", timeout=10)
+                    break
+                except AssertionError:
+                    if attempt == 2:
+                        raise
             tm.keys("C-u")  # clear the default path, then type ours
             tm.wait_gone("_combined.csv")
             tm.keys(str(path), literal=True)
