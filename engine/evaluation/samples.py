@@ -21,7 +21,7 @@ import numpy as np
 from engine.evaluation.stages import STAGES, stage_fields
 from engine.options import GENERATORS, PRESETS
 from engine.synthesis.generators import generator_label, generator_members
-from engine.synthesis.pipeline import get_generator, resolve_generator_spec, synthesize
+from engine.synthesis.pipeline import synthesize
 from engine.synthesis.selection import select, weights_for
 
 __all__ = ["FORMAT", "GRID_SIZE", "RESULTS", "ROW_CONDITIONS", "STUDY_STRATEGIES", "StudyResult",
@@ -190,9 +190,8 @@ def resolve_generator(generator, model):
         if generator not in GENERATORS:
             raise ValueError(f"generator {generator!r} is not available; choose one of: "
                              f"{', '.join(GENERATORS)}")
-        if generator == "hybrid":
-            return [gen for _, gen in generator_members("hybrid", model)], generator
-        return (get_generator(model) if generator == "model" else resolve_generator_spec(generator)), generator
+        gens = [gen for _, gen in generator_members(generator, model)]
+        return (gens[0] if len(gens) == 1 else gens), generator
     if isinstance(generator, (list, tuple)):
         return list(generator), "+".join(generator_label(g) for g in generator)
     return generator, generator_label(generator)

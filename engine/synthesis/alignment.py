@@ -39,6 +39,7 @@ from engine.kinematics.topologies import get_topology
 from engine.metrics.dtw import dtw_align_batch, dtw_batch
 from engine.metrics.dtw_path import band_kernel, normalized_pair, path_kernel
 from engine.runtime import run_chunks
+from engine.synthesis.pool import read_only
 
 __all__ = ["Alignment", "align", "align_batch", "fit_similarity", "similarity_kernel"]
 
@@ -193,12 +194,13 @@ def fit_similarity(target_points, candidate_points) -> tuple[complex, np.ndarray
     return complex(out[0], out[1]), out[2:].copy()
 
 
-def _raw_and_orders(trajectories, target, invariant: bool, closed) -> tuple[np.ndarray, list[np.ndarray]]:
+def _raw_and_orders(trajectories, target, invariant: bool, closed,
+                    raw=None) -> tuple[np.ndarray, list[np.ndarray]]:
     """(DTW (R,) of each row as it is, (T,) pose indices of the order its fit works on (module
     doc, step 1)): the invariant DTW's start shift and direction, or the poses' own order;
-    one threaded DTW call."""
+    one threaded DTW call (none in plain mode when `raw`, the rows' DTW, is given)."""
     if not invariant:
-        raw = dtw_batch(target, list(trajectories))
+        raw = dtw_batch(target, list(trajectories)) if raw is None else np.asarray(raw, np.float64)
         return raw, [np.arange(tr.shape[0]) for tr in trajectories]
     raw, shifts, reverse = dtw_align_batch(target, list(trajectories), closed=np.array(closed))
     out = []
@@ -270,7 +272,7 @@ def _similar(points: np.ndarray, z: complex, tau: np.ndarray) -> np.ndarray:
 def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
                 trajectories: Sequence[np.ndarray], closed: Sequence[bool], target, *,
                 invariant: bool, steps: int = 360, mirror: bool = False,
-                max_iter: int = MAX_ITER, tol: float = TOL) -> tuple[Alignment, ...]:
+                max_iter: int = MAX_ITER, tol: float = TOL, dtw=None) -> tuple[Alignment, ...]:
     """Align N candidates of a pool to the target (module doc): one Alignment per candidate.
 
     mech_types: N type names; joints: N (n_k, 2) arrays, user units; trajectories: N (T_k, 2)
@@ -278,12 +280,14 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
     target: (n, 2) user units. invariant: the pool's DTW mode ('invariant' -> True).
     mirror: also try each mirror image. max_iter: similarity fits per candidate at most;
     tol: relative fall of the squared DTW below which the iteration stops.
+    dtw: N floats, each candidate's DTW to the target in this mode when the caller has it
+    (scoring computed it); None computes it.
     """
     types = list(mech_types)
     js, ts, cl = _check_inputs(types, joints, trajectories, closed)
     if not types:
         return ()
-    raw, orders = _raw_and_orders(ts, target, invariant, cl)
+    raw, orders = _raw_and_orders(ts, target, invariant, cl, dtw)
     rows = list(range(len(types)))  # candidate index of each fitted row
     fj, ft, fc, flip = list(js), list(ts), list(cl), [False] * len(types)
     if mirror:
@@ -307,12 +311,12 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
     for r in range(len(types)):
         k = best.get(r)
         if k is None:
-            out.append(Alignment(_frozen(js[r]), _frozen(ts[r]), cl[r], float(raw[r]), float(raw[r]),
-                                 1.0, 0.0, _frozen(np.zeros(2)), False, 0))
+            out.append(Alignment(read_only(js[r]), read_only(ts[r]), cl[r], float(raw[r]), float(raw[r]),
+                                 1.0, 0.0, read_only(np.zeros(2)), False, 0))
             continue
-        out.append(Alignment(_frozen(_similar(fj[k], z[k], tau[k])), _frozen(moved[k]), fc[k],
+        out.append(Alignment(read_only(_similar(fj[k], z[k], tau[k])), read_only(moved[k]), fc[k],
                              float(after[k]), float(raw[r]), float(abs(z[k])),
-                             float(np.angle(z[k])), _frozen(tau[k]), flip[k], int(fits[k])))
+                             float(np.angle(z[k])), read_only(tau[k]), flip[k], int(fits[k])))
     return tuple(out)
 
 
@@ -323,9 +327,3 @@ def align(mech_type: str, joints, trajectory, closed: bool, target, *, invariant
     target: `align_batch` of one."""
     return align_batch([mech_type], [joints], [trajectory], [closed], target, invariant=invariant,
                        steps=steps, mirror=mirror, max_iter=max_iter, tol=tol)[0]
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a

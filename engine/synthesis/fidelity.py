@@ -51,7 +51,8 @@ def align_parts(parts: list[dict], target: np.ndarray, *, invariant: bool, steps
     aligned = align_batch([p["mechanism"].mech_type for p in parts],
                           [p["mechanism"].joints for p in parts],
                           [p["trajectory"] for p in parts], [p["closed"] for p in parts], target,
-                          invariant=invariant, steps=steps, mirror=mirror)
+                          invariant=invariant, steps=steps, mirror=mirror,
+                          dtw=[p["dtw"] for p in parts])
     moved = [k for k, a in enumerate(aligned) if a.iterations > 0 or a.mirrored]
     motions = _simulate_moved(parts, aligned, moved, steps)
     ok = [k for k in moved if motions[k][0].shape[0] == parts[k]["trajectory"].shape[0]]

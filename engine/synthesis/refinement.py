@@ -38,11 +38,12 @@ from engine.metrics.dtw import dtw as dtw_value
 from engine.metrics.dtw import dtw_align
 from engine.metrics.dtw_path import dtw_path, normalized_pair
 from engine.metrics.smoothness import smoothness
+from engine.options import MIN_POSES
 from engine.runtime import one_blas_thread
+from engine.synthesis.pool import read_only
 
 __all__ = ["Refinement", "refine", "refine_top"]
 
-MIN_POSES = 8  # poses a mechanism needs to be scored (the pipeline's rule)
 MAX_ROUNDS = 8  # path recomputations at most (chosen on the tuning split: 8 beat 4)
 MAX_NFEV = 12  # least_squares evaluations per round (each with a Jacobian)
 MAX_STEP_RATIO = 3.0
@@ -264,7 +265,7 @@ def refine(mech_type: str, joints, target, *, invariant: bool, steps: int = 360,
         state, rounds = new, rounds + 1
         if gain < 1e-4:
             break
-    return Refinement(mech_type, _frozen(state.joints), _frozen(state.trajectory), state.closed,
+    return Refinement(mech_type, read_only(state.joints), read_only(state.trajectory), state.closed,
                       state.dtw, state.cv_s, state.j_hat, state.l_smooth, state.score, rounds,
                       counter[0], time.perf_counter() - t0, state.score < start.score,
                       start.dtw, start.score)
@@ -300,9 +301,3 @@ def refine_top(mech_types: Sequence[str], joints: Sequence[np.ndarray], dtw, l_s
     return tuple(refine(mech_types[i], joints[i], target, invariant=invariant, steps=steps,
                         alpha=alpha, w_c=w_c, w_s=w_s, dtw_range=d_rng, loss_range=l_rng, **options)
                  for i in picked)
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
