@@ -82,7 +82,7 @@ def invariant_batch_rows(target, cands, label):
     t_inv = per_call(lambda: D.dtw_batch(target, cands, invariant=True), [()], 3) / len(cands)
     t_plain = per_call(lambda: D.dtw_batch(target, cands), [()], 3) / len(cands)
     t_one = per_call(lambda t, c: D.dtw(t, c, invariant=True), [(target, c) for c in cands], 3)
-    peer = [D._prepare(target, c)[1:] for c in cands[:8]]
+    peer = [D.prepare(target, c)[1:] for c in cands[:8]]
     args = [(np.c_[tx, ty], np.c_[cx, cy]) for tx, ty, cx, cy in peer]
     t_dd = per_call(dtw_ndim.distance_fast, args, repeats=3)
     print(f"  {label}: {len(cands)} pairs {INV_N} x {INV_M}, 1 thread, us/pair")
@@ -105,7 +105,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     target = smooth_curve(rng, N_PTS)
     cands = [smooth_curve(rng, N_PTS) for _ in range(N_PAIRS)]
-    prepared = [D._prepare(target, c)[1:] for c in cands]  # normalized by the target
+    prepared = [D.prepare(target, c)[1:] for c in cands]  # normalized by the target
     tx, ty = prepared[0][:2]
     cxy = [p[2:] for p in prepared]
     tn = np.c_[tx, ty]
@@ -131,7 +131,7 @@ def main() -> None:
     # ---- single pair, one core
     numba.set_num_threads(1)
     t_call = per_call(D.dtw, [(target, c) for c in cands])
-    t_kernel = per_call(D._dtw_sq, [(tx, ty, cx, cy) for cx, cy in cxy])
+    t_kernel = per_call(D.dtw_sq, [(tx, ty, cx, cy) for cx, cy in cxy])
     t_b1 = per_call(D.dtw_batch, [(target, batch)], repeats=3) / N_BATCH
     threads = min(2, numba.config.NUMBA_NUM_THREADS)
     numba.set_num_threads(threads)

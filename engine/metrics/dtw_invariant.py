@@ -219,60 +219,73 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
 
 
 @njit(cache=True, nogil=True)
-def _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
+def _relaxed_lower_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
     """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
 
     The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
     the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
-    each shift's paths, with the same additions in the same order (rounding is monotone), so
-    it is at most every shift's computed value. Stops with +inf as soon as a whole row
-    exceeds `bound` (costs never decrease along a path).
-    cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1),) scratch.
+    each shift's paths, with the same additions (rounding is monotone), so it is at most
+    every shift's computed value. Swept by anti-diagonals like `_band_dp` (the inner loop
+    vectorizes; only three diagonals are kept). Every _ABANDON_EVERY diagonals past the last
+    start cell and before the first end cell, it stops with +inf if two consecutive
+    diagonals (which every path crosses) exceed `bound` (costs never decrease along a path).
+    rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch.
     """
     n = tx.shape[0]
-    W = cx2.shape[0]
+    W = rx.shape[0]
     m = W // 2
-    st = W + 1  # one row; column j of row r is slot r * st + j + 1
     inf = np.inf
-    rows[L[0]] = inf
-    low = inf
-    for j in range(L[0], R[0] + 1):
-        ex = tx[0] - cx2[j]
-        ey = ty[0] - cy2[j]
-        left = 0.0 if j < b else rows[j]
-        v = left + (ex * ex + ey * ey)
-        rows[j + 1] = v
-        low = v if v < low else low
-    if low > bound:
-        return inf
-    for i in range(1, n):
-        pb = ((i - 1) & 1) * st
-        cb = (i & 1) * st
-        for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
-            rows[pb + j + 1] = inf
-        rows[pb + L[i - 1]] = inf
-        rows[cb + L[i]] = inf
-        x0 = tx[i]
-        y0 = ty[i]
-        low = inf
-        v = inf  # the left neighbour, kept in a register along the row
-        base = uint64(L[i])
-        up = uint64(pb) + base  # slot of column j - 1 in the previous row
-        cur = uint64(cb) + base + uint64(1)
-        for t in range(R[i] - L[i] + 1):
-            ut = uint64(t)
-            ex = x0 - cx2[base + ut]
-            ey = y0 - cy2[base + ut]
-            v = _min3(rows[up + ut + uint64(1)], rows[up + ut], v) + (ex * ex + ey * ey)
-            rows[cur + ut] = v
-            low = v if v < low else low
-        if low > bound:
-            return inf
-    o = ((n - 1) & 1) * st
+    st = uint64(n + 2)
+    one = uint64(1)
+    for i in range(3 * (n + 2)):
+        diag[i] = inf
+    e_lo = max(a + m, L[n - 1])
+    e_hi = min(b + m - 2, R[n - 1])
     lb = inf
-    for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
-        v = rows[o + j + 1]
-        lb = v if v < lb else lb
+    ilo = 0
+    ihi = 0
+    c0 = uint64(0)  # this diagonal, the previous one, the one before
+    c1 = uint64(1)
+    c2 = uint64(2)
+    for k in range(L[0], n + e_hi):
+        while R[ilo] + ilo < k:
+            ilo += 1
+        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
+            ihi += 1
+        b0 = c0 * st + uint64(ilo)  # slot of cell ilo - 1 on this diagonal
+        b1 = c1 * st + uint64(ilo)
+        b2 = c2 * st + uint64(ilo)
+        p0 = uint64(W - 1 - k + ilo)
+        t0 = uint64(ilo)
+        for t in range(ihi - ilo + 1):
+            ut = uint64(t)
+            ex = tx[t0 + ut] - rx[p0 + ut]
+            ey = ty[t0 + ut] - ry[p0 + ut]
+            diag[b0 + ut + one] = _min3(diag[b1 + ut], diag[b1 + ut + one], diag[b2 + ut]) + (
+                ex * ex + ey * ey
+            )
+        diag[b0] = inf
+        diag[b0 + uint64(ihi - ilo + 2)] = inf
+        if ilo == 0 and k < b:  # a free start cell (0, k)
+            ex = tx[0] - rx[W - 1 - k]
+            ey = ty[0] - ry[W - 1 - k]
+            diag[b0 + one] = ex * ex + ey * ey
+        if ihi == n - 1 and k >= n - 1 + e_lo:  # a free end cell (n - 1, k - n + 1)
+            v = diag[c0 * st + uint64(n)]
+            lb = v if v < lb else lb
+        elif k >= b and k < n - 1 + e_lo and (k - b) % _ABANDON_EVERY == 0:
+            low = inf
+            for i in range(max(ilo - 1, 0), ihi + 1):
+                v = diag[c0 * st + uint64(i + 1)]
+                w = diag[c1 * st + uint64(i + 1)]
+                v = v if v < w else w
+                low = v if v < low else low
+            if low > bound:
+                return inf
+        tmp = c2
+        c2 = c1
+        c1 = c0
+        c0 = tmp
     return lb
 
 
@@ -303,6 +316,7 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     n_piv = (m + G - 1) // G  # pivots 0..n_piv, pivot(u) = min(u * G, m)
     buf = np.empty((n + m) * (n + 2))
     rows = np.empty(2 * (W + 1) * _LANES)
+    diag = np.empty(3 * (n + 2))
     lo = np.empty((n_piv + 1, n), dtype=np.int64)
     hi = np.empty((n_piv + 1, n), dtype=np.int64)
     L = np.zeros(n, dtype=np.int64)
@@ -332,7 +346,7 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
             L[i] = la if la > a + 1 else a + 1
             R[i] = rb if rb < b + m - 2 else b + m - 2
         if prune and ub - ua <= _PRUNE_SPAN:
-            lb = _relaxed_lower_bound(tx, ty, cx2, cy2, a, b, L, R, rows, best)
+            lb = _relaxed_lower_bound(tx, ty, rx, ry, a, b, L, R, diag, best)
             if lb > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
