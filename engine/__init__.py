@@ -31,7 +31,7 @@ _EXPORTS = {
     "engine.synthesis.pool": ("Candidate", "Pool"),
     "engine.synthesis.sampling": ("AFFINE_GRID", "CRANK_GRID", "DENSE_GRID", "GridPoint"),
     "engine.synthesis.pipeline": ("get_generator", "synthesize"),
-    "engine.synthesis.warmup": ("warm_up",),
+    "engine.synthesis.warmup": ("WarmUp", "warm_up"),
     "engine.model.generator": ("load_generator",),
 }
 

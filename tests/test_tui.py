@@ -142,6 +142,38 @@ def test_first_run_fills_every_view():
     assert app.timings["first_screen"] > 0 and app.timings["last_run"] > 0
 
 
+
+def test_a_cold_first_run_shows_the_raw_pool_while_the_alignment_compiles(monkeypatch):
+    """On a fresh numba cache (WarmUp.cold) the raw pool goes on screen first (mode raw, the
+    status line naming the alignment's compilation), then the aligned pool replaces it."""
+    from engine.synthesis.warmup import WarmUp
+
+    class ColdWarmUp(WarmUp):
+        def __init__(self, progress=None):
+            super().__init__(progress, processes=1)
+            self.cold = True
+
+    monkeypatch.setattr(engine, "WarmUp", ColdWarmUp)
+    seen = []
+    orig = SmoothSynthApp.on_pool_ready
+
+    def on_pool_ready(self, message):
+        orig(self, message)
+        seen.append((message.partial, sorted(message.pools), self.mode,
+                     str(self.screen.query_one("#status").render()), "first_screen" in self.timings))
+
+    monkeypatch.setattr(SmoothSynthApp, "on_pool_ready", on_pool_ready)
+
+    async def scenario(app, pilot, notes):
+        return app.mode, sorted(app.base_pools)
+
+    app, (mode, pools) = drive(scenario)
+    assert [s[:3] for s in seen] == [("aligning (first run: compiling the alignment)", ["raw"], "raw"),
+                                     ("", ["aligned", "raw"], "aligned")]
+    assert " raw · " in seen[0][3] and "aligning (first run" in seen[0][3]
+    assert (mode, pools) == ("aligned", ["aligned", "raw"]) and app.kernels_ready
+    assert app.pool.selected.id == _expected().selected.id
+
 # --- re-selection keys ------------------------------------------------------------------------
 
 def test_preset_keys_reselect_from_the_cached_pool():

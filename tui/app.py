@@ -146,8 +146,10 @@ class SmoothSynthApp(EngineRuns, Dialogs, App):
 
     @property
     def mode(self) -> str:
-        """The shown pool: 'aligned' (every candidate aligned to the target) or 'raw'."""
-        return "aligned" if self.aligned else "raw"
+        """The shown pool: 'aligned' (every candidate aligned to the target) or 'raw'; 'raw'
+        while the aligned pool is not there yet (a first run compiling the alignment)."""
+        want = "aligned" if self.aligned else "raw"
+        return want if want in self.base_pools or "raw" not in self.base_pools else "raw"
 
     # ---- re-selection (UI thread) --------------------------------------------------------
 
@@ -215,7 +217,7 @@ class SmoothSynthApp(EngineRuns, Dialogs, App):
     def update_status(self) -> None:
         w = f"{self.preset} w_c {self.w_c:g}" if self.preset else f"custom w_c {self.w_c:g}"
         parts = [self.curve_path.name, self.strategy, self.generator_name, w, f"alpha {self.alpha:g}",
-                 "aligned" if self.aligned else "raw"]
+                 self.mode if self.base_pools else ("aligned" if self.aligned else "raw")]
         if self.pool is not None:
             parts.append(f"{len(self.pool)} cand {sum(self.pool.dropped.values())} dropped")
         if self.user_pick is not None:

@@ -55,12 +55,13 @@ class PoolReady(Message):
         'aligned' (every candidate aligned to the target)
     settings: RunSettings, what the run was asked for
     wall: float, the run's wall time in seconds, the curve load and generator included
-    partial: bool, these are the model's candidates of a hybrid run, shown while the
-        retrieval database is built (the full pools follow)
+    partial: "" for a run's full pools; else what is still coming, for the status line
+        (the model's candidates of a hybrid run while the retrieval database is built; the raw
+        pool of a first run while the alignment's kernels compile): more pools follow
     """
 
     def __init__(self, run_id: int, pools: dict, settings: RunSettings, wall: float,
-                 partial: bool = False) -> None:
+                 partial: str = "") -> None:
         super().__init__()
         self.run_id = run_id
         self.pools = pools

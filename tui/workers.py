@@ -96,34 +96,55 @@ class EngineRuns:
         gen = self._resolve(run_id, spec, worker)
         if worker.is_cancelled:
             return
+        warm = None
         if not getattr(self, "kernels_ready", False):  # the first run compiles or loads them
-            engine.warm_up(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
-            self.kernels_ready = True
+            warm = engine.WarmUp(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
+            warm.pool()
         if worker.is_cancelled:
             return
         staged = spec is HYBRID and not isinstance(gen, list)
-        pools = self._pools(run_id, points, settings, gen, w_c, alpha, worker, staged)
+        run = (run_id, t0, settings, worker)
+        pools = self._pools(run, points, gen, w_c, alpha, staged, warm)
         if pools is None:
             return
-        self.post_message(PoolReady(run_id, pools, settings, time.perf_counter() - t0, partial=staged))
+        wait = "the model's candidates; waiting for the retrieval database" if staged else ""
+        self.post_message(PoolReady(run_id, pools, settings, time.perf_counter() - t0, partial=wait))
         if staged:  # the model's candidates are on screen: now the database, then both
             gen = [gen, self._retrieval(run_id, worker, background=True)]
-            pools = self._pools(run_id, points, settings, gen, w_c, alpha, worker, True)
+            pools = self._pools(run, points, gen, w_c, alpha, True, None)
             if pools is None:
                 return
             self.post_message(PoolReady(run_id, pools, settings, time.perf_counter() - t0))
         self._refine_top(run_id, pools["aligned"], worker)
 
-    def _pools(self, run_id, points, settings, gen, w_c, alpha, worker, background) -> dict | None:
-        """{'raw': the synthesized pool, 'aligned': it aligned}, or None once cancelled."""
+    def _pools(self, run, points, gen, w_c, alpha, background, warm) -> dict | None:
+        """{'raw': the synthesized pool, 'aligned': it aligned}, or None once cancelled.
+
+        run: (run_id, start time, settings, worker). warm: None, or the first run's
+        `engine.WarmUp` with its `pool` stage done; on a cold cache the raw pool then goes on
+        screen first (PoolReady, partial) while the alignment's kernels compile."""
         import engine
         from engine.synthesis.fidelity import align_parts
 
+        run_id, t0, settings, worker = run
         raw = engine.synthesize(points, strategy=settings.strategy, generator=gen, weights=w_c,
                                 alpha=alpha, seed=settings.seed, align=False,
                                 progress=lambda phase: self.post_message(RunProgress(run_id, phase, background)))
         if worker.is_cancelled:
             return None
+        if warm is not None and not warm.cold:
+            warm.fidelity()  # loaded from the cache: milliseconds
+            self.kernels_ready = True
+        elif warm is not None:
+            self.post_message(PoolReady(run_id, {"raw": raw}, settings, time.perf_counter() - t0,
+                                        partial="aligning (first run: compiling the alignment)"))
+            warm.progress = lambda phase: self.post_message(
+                RunProgress(run_id, f"aligning: {phase} (first run only)", True))
+            warm.fidelity()
+            self.kernels_ready = True
+            background = True
+            if worker.is_cancelled:
+                return None
         self.post_message(RunProgress(run_id, "aligning", background))
         aligned = raw.rebuilt(align_parts(raw.parts(), raw.target, invariant=raw.dtw_mode == "invariant",
                                           steps=raw.steps), aligned=True)
@@ -185,7 +206,7 @@ class EngineRuns:
         self.curve_path = message.settings.curve
         self.user_pick = None
         if message.partial:
-            self.refining = "the model's candidates; waiting for the retrieval database"
+            self.refining = message.partial
         else:
             self.refining = (f"refining 0/{self.refine_k}" if self.refine_k and len(message.pools["aligned"])
                              else "")

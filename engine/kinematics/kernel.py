@@ -116,7 +116,7 @@ def _guess(p1, p2, g, j, k, lane):
     return p1[j, k, lane] + g * (p1[j, k, lane] - p2[j, k, lane])
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
                pos, p1, p2, have2, c, s, ok):
     """Place every joint of L mechanisms (lanes) at crank rotation (c, s) = (cos, sin).
@@ -244,7 +244,7 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
             ok[l] = ok[l] & (area * tri_sign[q, l] > 0.0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale, init,
               cos_t, sin_t, direction, n_max, alive, out, row0, col0, out_idx):
     """One run of L lanes from the initial pose init (n_internal, 2, L) in `direction`.
@@ -288,7 +288,7 @@ def _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign,
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start, L,
+def simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start, L,
                     cos_t, sin_t, out_idx, poses, n_valid, n_back, closed):
     """Simulate mechanisms start .. start+L-1 of inits (N, n_internal, 2) into poses."""
     N, n_int = inits.shape[0], inits.shape[1]
@@ -320,17 +320,20 @@ def _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, start,
         for q in range(n_tri):
             tri_sign[q, l] = signs[q]
     n_max = np.full(L, steps - 1, np.int64)
-    nf = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, 1.0, n_max, alive, poses, start, np.int64(1), out_idx)
-    back_alive = np.zeros(L, np.bool_)
-    for l in range(L):
-        back_alive[l] = alive[l] and nf[l] < steps - 1
-        n_max[l] = steps - 1 - nf[l]
-    n_out = out_idx.shape[0]
-    bwd = np.empty((L, steps - 1, n_out, 2))
-    nb = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
-                   init, cos_t, sin_t, -1.0, n_max, back_alive, bwd, np.int64(0), np.int64(0),
-                   out_idx)  # offsets as np.int64: int literals would compile _lane_run twice
+    bwd = np.empty((L, steps - 1, out_idx.shape[0], 2))
+    nf = np.zeros(L, np.int64)
+    run = alive.copy()
+    for d in range(2):  # forward, then back from the initial pose: one call site (one copy)
+        dest = poses if d == 0 else bwd
+        reached = _lane_run(ops, params, block_joints, block_pairs, blen, triangles, tri_sign,
+                            scale, init, cos_t, sin_t, 1.0 - 2.0 * d, n_max, run, dest,
+                            start if d == 0 else 0, 1 - d, out_idx)
+        if d == 0:
+            nf = reached
+            for l in range(L):
+                run[l] = alive[l] and nf[l] < steps - 1
+                n_max[l] = steps - 1 - nf[l]
+    nb = reached
     finish_block(poses, inits, ok, out_idx, start, min(L, N - start), nf, nb, bwd, n_valid,
                  n_back, closed)
 
@@ -353,22 +356,23 @@ def simulate_many(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, s
     closed = np.zeros(n, np.bool_)
     n_blocks = (n + LANES - 1) // LANES
     for blk in prange(n_blocks):
-        _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
+        simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
                         cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
     return n_valid, n_back, closed
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
 def simulate_serial(ops, block_joints, block_pairs, triangles, inits, ok, cos_t, sin_t, out_idx,
                     poses):
     """`simulate_many` on the calling thread: the same arguments and results bit for bit (each
-    block of LANES is independent). A serial kernel compiles several times faster than a
-    parallel one, which is what a small batch (a candidate pool's dozens per type) wants."""
+    block of LANES is independent). A Python loop over the compiled `simulate_block`: nothing
+    more to compile than the block kernel (each numba level above it would compile the whole
+    kernel again), which is what a small batch (a candidate pool's dozens per type) wants on a
+    first run; one call per LANES mechanisms costs microseconds against their milliseconds."""
     n = inits.shape[0]
     n_valid = np.zeros(n, np.int64)
     n_back = np.zeros(n, np.int64)
     closed = np.zeros(n, np.bool_)
     for blk in range((n + LANES - 1) // LANES):
-        _simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, blk * LANES, LANES,
-                        cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
+        simulate_block(ops, block_joints, block_pairs, triangles, inits, ok, np.int64(blk * LANES),
+                       np.int64(LANES), cos_t, sin_t, out_idx, poses, n_valid, n_back, closed)
     return n_valid, n_back, closed

@@ -210,10 +210,14 @@ def dtw_batch(
     out = np.empty(n_c)
     if n_c == 0:
         return out
-    flags = _closed_flags(closed, flat, offsets) if invariant else np.zeros(n_c, dtype=np.bool_)
-    run_chunks(lambda lo, hi: batch_values(tx, ty, fx, fy, offsets[lo:hi + 1], bool(invariant),
-                                     flags[lo:hi], out[lo:hi]), n_c)
-    return out
+    if not invariant:
+        run_chunks(lambda lo, hi: batch_values(tx, ty, fx, fy, offsets[lo:hi + 1], out[lo:hi]), n_c)
+        return out
+    flags = _closed_flags(closed, flat, offsets)
+    rows = np.empty((n_c, 3))
+    run_chunks(lambda lo, hi: align_values(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
+                                           rows[lo:hi]), n_c)
+    return rows[:, 0].copy()
 
 
 def _closed_flags(closed, flat, offsets) -> np.ndarray:

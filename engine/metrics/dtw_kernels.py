@@ -219,24 +219,19 @@ def bruteforce_values(tx, ty, cx, cy, vals):
 
 
 @njit(cache=True, nogil=True)
-def batch_values(tx, ty, fx, fy, offsets, invariant, closed, out):
-    """out[c] = (plain or invariant) DTW of the target against flat candidate c, the rows
-    offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only). Serial:
-    `run_chunks` runs it on row ranges in threads."""
+def batch_values(tx, ty, fx, fy, offsets, out):
+    """out[c] = plain DTW of the target against flat candidate c, the rows
+    offsets[c]:offsets[c+1] of (fx, fy). Serial: `run_chunks` runs it on row ranges in
+    threads. (The invariant batch is `align_values`: one compiled entry point over the
+    invariant kernel, not two, on a first run.)"""
     for c in range(out.shape[0]):
-        s = offsets[c]
-        e = offsets[c + 1]
-        if invariant:
-            res = np.empty(3)
-            invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
-            out[c] = np.sqrt(res[0])
-        else:
-            out[c] = np.sqrt(dtw_sq(tx, ty, fx[s:e], fy[s:e]))
+        out[c] = np.sqrt(dtw_sq(tx, ty, fx[offsets[c]:offsets[c + 1]], fy[offsets[c]:offsets[c + 1]]))
 
 
 @njit(cache=True, nogil=True)
 def align_values(tx, ty, fx, fy, offsets, closed, out):
-    """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`batch_values`'s rows)."""
+    """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`batch_values`'s rows); closed[c]
+    per candidate."""
     for c in range(out.shape[0]):
         s = offsets[c]
         e = offsets[c + 1]

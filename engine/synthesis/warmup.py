@@ -9,7 +9,9 @@ scoring, alignment and refinement call is compiled with the argument types the p
 user interface calls it first to say what the wait is. On a cold cache the DTW and
 alignment kernels compile in a second process meanwhile (`compile_scoring`), so two cores
 share the work. With a warm cache it costs milliseconds beyond the cache loads the first
-pool would make anyway.
+pool would make anyway. `WarmUp` splits the same work in two stages (what a raw pool needs,
+then alignment and refinement), so the TUI shows its first pool before the alignment's kernels
+are ready.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PHASES", "STEPS", "WarmUpGenerator", "compile_scoring", "warm_up"]
+__all__ = ["DTW_READY", "PHASES", "STEPS", "WarmUp", "WarmUpGenerator", "compile_scoring", "warm_up"]
 
 STEPS = 24  # poses per revolution of the warm-up run (kernel signatures do not depend on it)
 PHASES = {"simulating": "compiling the simulator",
@@ -51,10 +53,16 @@ class WarmUpGenerator:
         return seq, type_idx, joints
 
 
+DTW_READY = "dtw compiled"
+"""The line `compile_scoring` prints once the DTW kernels are in the cache (it goes on with the
+alignment's): the waiting process loads DTW from then on."""
+
+
 def compile_scoring() -> None:
     """Compile (or load) the DTW and alignment kernels of a closed target's pool, with the
     argument types the pipeline gives them, on tiny inputs and without the simulator (what
-    `warm_up` runs in a second process while it compiles the simulator)."""
+    `warm_up` runs in a second process while it compiles the simulator). Prints DTW_READY
+    between the two."""
     from engine.metrics.dtw import dtw_batch
     from engine.synthesis.alignment import align_batch
     from engine.synthesis.pool import read_only
@@ -64,7 +72,61 @@ def compile_scoring() -> None:
     traj = read_only(np.stack([1.2 * np.cos(angle[::3]), 0.8 * np.sin(angle[::3])], axis=1) + 0.1)
     joints = np.array([[0.0, 0.0], [0.3, 0.0], [1.0, 0.9], [1.2, 0.0], [0.6, 1.4]])
     dtw_batch(target, [traj], invariant=True, closed=np.array([True]))
+    print(DTW_READY, flush=True)
     align_batch(["RRRR"], [joints], [traj], [True], target, invariant=True, steps=STEPS)
+
+
+class WarmUp:
+    """`warm_up` in two stages, for a user interface that shows a pool before it is aligned.
+
+    `pool()` compiles (or loads) what `synthesize(..., align=False, refine=0)` runs: the
+    simulator and the scoring ("compiling the simulator", "compiling DTW"); `fidelity()` then
+    what alignment and refinement add ("compiling the alignment", "compiling the
+    refinement"). On a cold cache a second process (`compile_scoring`) compiles DTW and then
+    the alignment while this one compiles the simulator; `pool()` waits for its DTW only.
+    progress, processes: as `warm_up`'s. Each stage returns {phase name: seconds}. `cold`:
+    the simulator was not in the cache (a first run on this machine: the stages compile).
+    """
+
+    def __init__(self, progress: Callable[[str], None] | None = None, *, processes: int = 2):
+        from engine.kinematics.kernel import simulate_block
+
+        self.progress = progress
+        self.cold = _cold(simulate_block)  # nothing compiled yet: the stages take seconds
+        self.helper = _start_helper() if processes > 1 and self.cold else None
+
+    def _say(self, marks: list, report: tuple[str, ...], phase: str) -> None:
+        if phase == "scoring" and self.helper is not None:
+            self.helper.stdout.readline()  # DTW_READY (or "" if it ended): DTW is in the cache
+        if phase == "aligning" and self.helper is not None:
+            self.helper.wait()  # the alignment's kernels are in the cache too
+            self.helper.stdout.close()
+            self.helper = None
+        if phase in PHASES:
+            marks.append((phase, time.perf_counter()))
+            if self.progress is not None and phase in report:
+                self.progress(PHASES[phase])
+
+    def _run(self, report: tuple[str, ...], **kw) -> dict[str, float]:
+        from engine.synthesis.pipeline import synthesize
+
+        marks: list[tuple[str, float]] = []
+        angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+        circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        synthesize(circle, strategy="affine", generator=WarmUpGenerator(), steps=STEPS,
+                   progress=lambda phase: self._say(marks, report, phase), **kw)
+        end = time.perf_counter()
+        return {PHASES[name]: (marks[k + 1][1] if k + 1 < len(marks) else end) - t
+                for k, (name, t) in enumerate(marks) if name in report}
+
+    def pool(self) -> dict[str, float]:
+        """Compile or load the simulator and the scoring (a raw pool's kernels)."""
+        return self._run(("simulating", "scoring"), align=False, refine=0)
+
+    def fidelity(self) -> dict[str, float]:
+        """Compile or load the alignment and the refinement (after `pool`: the simulator and
+        the scoring run again, loaded, unreported)."""
+        return self._run(("aligning", "refining"), align=True, refine=1)
 
 
 def warm_up(progress: Callable[[str], None] | None = None, *, processes: int = 2) -> dict[str, float]:
@@ -77,29 +139,8 @@ def warm_up(progress: Callable[[str], None] | None = None, *, processes: int = 2
     kernel is not in the cache yet (a cold cache).
     Returns {phase name: seconds}.
     """
-    from engine.kinematics.kernel import simulate_serial
-    from engine.synthesis.pipeline import synthesize
-
-    helper = _start_helper() if processes > 1 and _cold(simulate_serial) else None
-    seconds: dict[str, float] = {}
-    marks: list[tuple[str, float]] = []
-
-    def say(phase: str) -> None:
-        if phase == "scoring" and helper is not None:
-            helper.wait()  # its kernels are in the cache now: this process loads them
-        if phase in PHASES:
-            marks.append((PHASES[phase], time.perf_counter()))
-            if progress is not None:
-                progress(PHASES[phase])
-
-    angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
-    circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    synthesize(circle, strategy="affine", generator=WarmUpGenerator(), steps=STEPS, refine=1,
-               progress=say)
-    end = time.perf_counter()
-    for k, (name, t) in enumerate(marks):
-        seconds[name] = (marks[k + 1][1] if k + 1 < len(marks) else end) - t
-    return seconds
+    stages = WarmUp(progress, processes=processes)
+    return {**stages.pool(), **stages.fidelity()}
 
 
 def _start_helper():
@@ -113,8 +154,8 @@ def _start_helper():
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
     return subprocess.Popen([sys.executable, "-c", "from engine.synthesis.warmup import compile_scoring; "
                              "compile_scoring()"], env={**os.environ, "PYTHONPATH": path},
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
 
 
 def _cold(dispatcher) -> bool:
