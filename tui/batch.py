@@ -330,11 +330,10 @@ def select(args) -> int:
     """`smoothsynth select`: synthesize, score and select; print the Pareto set, write outputs."""
     from engine.synthesis.pipeline import synthesize
 
-    checked = _check_select(args)
+    checked = _checked_and_warm(args)
     if isinstance(checked, str):
         return fail(checked)
     mech_type, curve, gen = checked
-    warm_up_with_status()
     try:
         pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
                           weights=args.weight, alpha=args.alpha, mech_type=mech_type,
@@ -353,16 +352,26 @@ def select(args) -> int:
     return ExitCode.OK
 
 
-def warm_up_with_status() -> None:
-    """`engine.synthesis.warmup.warm_up` with a transient status line on stderr while numba
-    compiles the kernels ("compiling the simulator (first run only)"); milliseconds when its
-    cache is warm."""
+def _checked_and_warm(args):
+    """`_check_select(args)` (which loads the model), then `engine.WarmUp`'s two stages, with a
+    transient status line on stderr naming each ("compiling the simulator (first run only)");
+    on a cold cache the second process compiles DTW while the model loads. Milliseconds when
+    numba's cache is warm."""
     from rich.console import Console
 
-    from engine.synthesis.warmup import warm_up
+    from engine.synthesis.warmup import WarmUp
 
-    with Console(stderr=True).status("loading the compiled kernels") as status:
-        warm_up(lambda phase: status.update(f"{phase} (first run only)"))
+    with Console(stderr=True).status("loading the model") as status:
+        warm = WarmUp(lambda phase: status.update(f"{phase} (first run only)"))
+        try:
+            checked = _check_select(args)
+            if not isinstance(checked, str):
+                status.update("loading the compiled kernels")
+                warm.pool()
+                warm.fidelity()
+        finally:
+            warm.close()
+    return checked
 
 
 def print_pool(pool, stderr: bool) -> None:

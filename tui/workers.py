@@ -93,14 +93,21 @@ class EngineRuns:
         t0 = time.perf_counter()
         self.post_message(RunProgress(run_id, f"loading {settings.curve.name}"))
         points = engine.load_curve(settings.curve)
-        gen = self._resolve(run_id, spec, worker)
-        if worker.is_cancelled:
-            return
         warm = None
-        if not getattr(self, "kernels_ready", False):  # the first run compiles or loads them
+        if not getattr(self, "kernels_ready", False):  # the first run compiles or loads them;
+            # on a cold cache a second process starts compiling DTW while the model loads
             warm = engine.WarmUp(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
-            warm.pool()
+        try:
+            gen = self._resolve(run_id, spec, worker)
+            if warm is not None and not worker.is_cancelled:
+                warm.pool()
+        except BaseException:
+            if warm is not None:
+                warm.close()
+            raise
         if worker.is_cancelled:
+            if warm is not None:
+                warm.close()
             return
         staged = spec is HYBRID and not isinstance(gen, list)
         run = (run_id, t0, settings, worker)

@@ -85,7 +85,8 @@ class WarmUp:
     refinement"). On a cold cache a second process (`compile_scoring`) compiles DTW and then
     the alignment while this one compiles the simulator; `pool()` waits for its DTW only.
     progress, processes: as `warm_up`'s. Each stage returns {phase name: seconds}. `cold`:
-    the simulator was not in the cache (a first run on this machine: the stages compile).
+    the simulator was not in the cache (a first run on this machine: the stages compile). The
+    second process starts at construction, so a caller can load its model meanwhile.
     """
 
     def __init__(self, progress: Callable[[str], None] | None = None, *, processes: int = 2):
@@ -94,6 +95,14 @@ class WarmUp:
         self.progress = progress
         self.cold = _cold(simulate_block)  # nothing compiled yet: the stages take seconds
         self.helper = _start_helper() if processes > 1 and self.cold else None
+
+    def close(self) -> None:
+        """Stop the second process if it still runs (a caller that gives up before the stages)."""
+        if self.helper is not None:
+            self.helper.kill()
+            self.helper.wait()
+            self.helper.stdout.close()
+            self.helper = None
 
     def _say(self, marks: list, report: tuple[str, ...], phase: str) -> None:
         if phase == "scoring" and self.helper is not None:
