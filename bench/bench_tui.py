@@ -38,7 +38,7 @@ KEYS = ("1", "2", "3")
 async def _idle(app, pilot, timeout: float = 300.0) -> None:
     t0 = time.monotonic()
     await pilot.pause()
-    while app.running:
+    while app.running or app.refining:  # a first run aligns (and a hybrid one adds) in the background
         if time.monotonic() - t0 > timeout:
             raise RuntimeError("the engine run did not finish")
         await pilot.pause(0.02)
