@@ -131,11 +131,12 @@ def _apply(z, cn, dest):
         dest[j, 1] = z[1] * cn[j, 0] + z[0] * cn[j, 1] + z[3]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _align_one(tn, cn, max_iter, tol, radius, out):
     """ICP-style DTW/similarity iteration of one ordered candidate; out[:] = (Re z, Im z,
     tau_x, tau_y, squared cost, accepted fits), all in the normalized frame. The first two
-    paths are unconstrained, later ones searched within `radius` columns of the last."""
+    paths are unconstrained, later ones searched within `radius` columns of the last.
+    Inlined into `_align_many`, its one caller (not compiled twice on a first run)."""
     n = tn.shape[0]
     m = cn.shape[0]
     cost = np.empty((n, m))
