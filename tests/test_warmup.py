@@ -12,8 +12,9 @@ from numba.core.registry import CPUDispatcher
 
 from engine.metrics.dtw import dtw, dtw_align, dtw_align_batch, dtw_batch
 from engine.runtime import chunk_bounds, run_chunks
+from engine.synthesis import warmup
 from engine.synthesis.pipeline import synthesize
-from engine.synthesis.warmup import PHASES, warm_up
+from engine.synthesis.warmup import DTW_READY, PHASES, WarmUp, warm_up
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_curves" / "fourbar_crank_rocker.csv"
 
@@ -90,3 +91,29 @@ def test_warm_up_compiles_every_signature_a_pool_uses():
     after = _overloads()
     new = {name: sigs - before.get(name, set()) for name, sigs in after.items()}
     assert not {name: sigs for name, sigs in new.items() if sigs}
+
+
+def test_warm_up_stages_report_their_phases_in_order():
+    """WarmUp.pool: the simulator and DTW; WarmUp.fidelity: the alignment and the refinement;
+    progress hears each phase once, in order, and nothing of the other stage."""
+    said = []
+    stages = WarmUp(said.append, processes=1)
+    assert stages.helper is None
+    first = stages.pool()
+    assert said == list(first) == [PHASES["simulating"], PHASES["scoring"]]
+    second = stages.fidelity()
+    assert said[2:] == list(second) == [PHASES["aligning"], PHASES["refining"]]
+    assert all(v >= 0.0 for v in {**first, **second}.values())
+    stages.close()  # nothing to stop: harmless
+
+
+def test_warm_up_helper_reports_dtw_then_close_stops_it(monkeypatch):
+    """On a cold cache the second process prints DTW_READY once DTW is compiled (what
+    WarmUp.pool waits for) and goes on; close() stops it."""
+    monkeypatch.setattr(warmup, "_cold", lambda dispatcher: True)
+    stages = WarmUp(processes=2)
+    helper = stages.helper
+    assert helper is not None
+    assert helper.stdout.readline().strip() == DTW_READY
+    stages.close()
+    assert stages.helper is None and helper.poll() is not None
