@@ -11,6 +11,7 @@ from tslearn.metrics import dtw_path as tslearn_dtw_path
 
 import engine
 from engine.kinematics.topologies import get_topology
+from engine.metrics.dtw import dtw_align_batch
 from engine.metrics.dtw_path import band_kernel, dtw_path, path_kernel
 from engine.synthesis.alignment import align, align_batch, fit_similarity
 
@@ -185,6 +186,21 @@ def test_align_batch_equals_align_one_by_one():
         np.testing.assert_array_equal(one.joints, b.joints)
         assert one.dtw == b.dtw
 
+
+def test_align_batch_from_the_scorings_shifts_equals_recomputing_them():
+    """Given the scoring's invariant DTW and its (shift, reversed) pairs (what synthesize
+    passes on), align_batch gives what it computes without them, bit for bit."""
+    items = MECHANISMS[:4]
+    trajs = [_candidate(t, j) for t, j in items]
+    target = engine.target_points(trajs[1][0][::-1], 200, True)
+    args = ([t for t, _ in items], [j for _, j in items], [tr for tr, _ in trajs],
+            [c for _, c in trajs], target)
+    vals, shifts, rev = dtw_align_batch(target, args[2], closed=np.array(args[3]))
+    given = align_batch(*args, invariant=True, dtw=vals,
+                        orders=[(int(k), bool(r)) for k, r in zip(shifts, rev)])
+    for a, b in zip(given, align_batch(*args, invariant=True)):
+        np.testing.assert_array_equal(a.joints, b.joints)
+        assert (a.dtw, a.dtw_raw, a.iterations) == (b.dtw, b.dtw_raw, b.iterations)
 
 def test_align_rejects_bad_input():
     traj, closed = _candidate("RRRR", CRANK_ROCKER)

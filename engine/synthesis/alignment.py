@@ -195,15 +195,20 @@ def fit_similarity(target_points, candidate_points) -> tuple[complex, np.ndarray
     return complex(out[0], out[1]), out[2:].copy()
 
 
-def _raw_and_orders(trajectories, target, invariant: bool, closed,
-                    raw=None) -> tuple[np.ndarray, list[np.ndarray]]:
+def _raw_and_orders(trajectories, target, invariant: bool, closed, raw=None,
+                    given=None) -> tuple[np.ndarray, list[np.ndarray]]:
     """(DTW (R,) of each row as it is, (T,) pose indices of the order its fit works on (module
     doc, step 1)): the invariant DTW's start shift and direction, or the poses' own order;
-    one threaded DTW call (none in plain mode when `raw`, the rows' DTW, is given)."""
+    one threaded DTW call, none when `raw` (the rows' DTW) is given and, in invariant mode,
+    `given` (their (shift, reversed) pairs)."""
     if not invariant:
         raw = dtw_batch(target, list(trajectories)) if raw is None else np.asarray(raw, np.float64)
         return raw, [np.arange(tr.shape[0]) for tr in trajectories]
-    raw, shifts, reverse = dtw_align_batch(target, list(trajectories), closed=np.array(closed))
+    if raw is not None and given is not None:
+        raw = np.asarray(raw, np.float64)
+        shifts, reverse = [g[0] for g in given], [g[1] for g in given]
+    else:
+        raw, shifts, reverse = dtw_align_batch(target, list(trajectories), closed=np.array(closed))
     out = []
     for tr, shift, rev in zip(trajectories, shifts, reverse):
         idx = np.arange(tr.shape[0])
@@ -273,7 +278,8 @@ def _similar(points: np.ndarray, z: complex, tau: np.ndarray) -> np.ndarray:
 def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
                 trajectories: Sequence[np.ndarray], closed: Sequence[bool], target, *,
                 invariant: bool, steps: int = 360, mirror: bool = False,
-                max_iter: int = MAX_ITER, tol: float = TOL, dtw=None) -> tuple[Alignment, ...]:
+                max_iter: int = MAX_ITER, tol: float = TOL, dtw=None,
+                orders=None) -> tuple[Alignment, ...]:
     """Align N candidates of a pool to the target (module doc): one Alignment per candidate.
 
     mech_types: N type names; joints: N (n_k, 2) arrays, user units; trajectories: N (T_k, 2)
@@ -282,13 +288,15 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
     mirror: also try each mirror image. max_iter: similarity fits per candidate at most;
     tol: relative fall of the squared DTW below which the iteration stops.
     dtw: N floats, each candidate's DTW to the target in this mode when the caller has it
-    (scoring computed it); None computes it.
+    (scoring computed it); None computes it. orders: with `dtw` in invariant mode, each
+    candidate's (start shift, reversed) of that DTW (`engine.metrics.dtw.dtw_align_batch`'s);
+    None computes them.
     """
     types = list(mech_types)
     js, ts, cl = _check_inputs(types, joints, trajectories, closed)
     if not types:
         return ()
-    raw, orders = _raw_and_orders(ts, target, invariant, cl, dtw)
+    raw, orders = _raw_and_orders(ts, target, invariant, cl, dtw, orders)
     rows = list(range(len(types)))  # candidate index of each fitted row
     fj, ft, fc, flip = list(js), list(ts), list(cl), [False] * len(types)
     if mirror:

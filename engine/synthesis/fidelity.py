@@ -39,20 +39,22 @@ DEFAULT_REFINE = 3
 
 
 def align_parts(parts: list[dict], target: np.ndarray, *, invariant: bool, steps: int,
-                mirror: bool = False) -> list[dict]:
+                mirror: bool = False, orders: list | None = None) -> list[dict]:
     """The candidates' fields (`Pool.build`'s parts) with each mechanism aligned to the
     (n, 2) target: new mechanism, trajectory, closed and dtw; dtw_raw the DTW before.
 
     The aligned mechanisms are simulated again (one batch per type) and their trajectories
     and DTWs are those of the new simulation; a candidate whose new motion reaches another
-    number of poses, or whose DTW would not fall, keeps its generator's placement."""
+    number of poses, or whose DTW would not fall, keeps its generator's placement. orders:
+    each part's (start shift, reversed) of its invariant DTW when scoring found them
+    (`align_batch`'s), else None."""
     if not parts:
         return []
     aligned = align_batch([p["mechanism"].mech_type for p in parts],
                           [p["mechanism"].joints for p in parts],
                           [p["trajectory"] for p in parts], [p["closed"] for p in parts], target,
                           invariant=invariant, steps=steps, mirror=mirror,
-                          dtw=[p["dtw"] for p in parts])
+                          dtw=[p["dtw"] for p in parts], orders=orders)
     moved = [k for k, a in enumerate(aligned) if a.iterations > 0 or a.mirrored]
     motions = _simulate_moved(parts, aligned, moved, steps)
     ok = [k for k in moved if motions[k][0].shape[0] == parts[k]["trajectory"].shape[0]]

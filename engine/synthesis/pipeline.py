@@ -43,7 +43,7 @@ from engine.curves.geometry import as_points, is_closed, load_curve, target_poin
 from engine.kinematics.mechanism import Mechanism
 from engine.kinematics.simulation import simulate_batch
 from engine.kinematics.topologies import TYPES, get_topology
-from engine.metrics.dtw import dtw_batch
+from engine.metrics.dtw import dtw_align_batch, dtw_batch
 from engine.metrics.smoothness import extra_metrics, smoothness_batch
 from engine.model import tokens
 from engine.model.generator import crank_bins, prepare_curve, to_user
@@ -162,12 +162,12 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     say("scoring")
     t0 = time.perf_counter()
     labels = [label for label, _ in members]
-    parts = _score_rows(kept, grid, labels, target, mode == "invariant", a, steps, dropped)
+    parts, orders = _score_rows(kept, grid, labels, target, mode == "invariant", a, steps, dropped)
     timings["score"] = time.perf_counter() - t0
     if align:
         say("aligning")
         t0 = time.perf_counter()
-        parts = align_parts(parts, target, invariant=mode == "invariant", steps=steps)
+        parts = align_parts(parts, target, invariant=mode == "invariant", steps=steps, orders=orders)
         timings["align"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -230,18 +230,25 @@ def _simulate_rows(by_type, steps: int, dropped) -> dict[int, tuple]:
 
 
 def _score_rows(kept, grid, labels, target, invariant: bool, alpha: float, steps: int,
-                dropped) -> list[dict]:
-    """The scored candidates' fields (`Pool.build`'s parts), in row-id order (labels: the
-    generators' names, member m owning row ids m * len(grid) ...)."""
+                dropped) -> tuple[list[dict], list | None]:
+    """(The scored candidates' fields (`Pool.build`'s parts), in row-id order (labels: the
+    generators' names, member m owning row ids m * len(grid) ...); in invariant mode each
+    part's (start shift, reversed) of its DTW (`dtw_align_batch`, the same values as
+    `dtw_batch`'s), which the alignment starts from, else None)."""
     order = sorted(kept)
     trajs = [kept[i][2] for i in order]
+    shift = rev = None
     if order:
-        d = dtw_batch(target, trajs, invariant=invariant, closed=np.array([kept[i][4] for i in order]))
+        closed = np.array([kept[i][4] for i in order])
+        if invariant:
+            d, shift, rev = dtw_align_batch(target, trajs, closed=closed)
+        else:
+            d = dtw_batch(target, trajs, closed=closed)
         sm = smoothness_batch(trajs, alpha)
         cv, jh = sm.cv_s, sm.j_hat
     else:
         d = cv = jh = np.zeros(0)
-    parts = []
+    parts, orders = [], []
     for n, i in enumerate(order):
         if not (math.isfinite(d[n]) and math.isfinite(cv[n]) and math.isfinite(jh[n])):
             dropped["non-finite score"] += 1
@@ -254,4 +261,5 @@ def _score_rows(kept, grid, labels, target, invariant: bool, alpha: float, steps
                       "dtw": float(d[n]), "cv_s": float(cv[n]), "j_hat": float(jh[n]),
                       "speed_metric": sm_, "sparc": sp_, "transmission_angle": ta_,
                       "generator": labels[i // len(grid)], "dtw_raw": float(d[n])})
-    return parts
+        orders.append(None if shift is None else (int(shift[n]), bool(rev[n])))
+    return parts, (orders if invariant else None)
