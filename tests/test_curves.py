@@ -29,6 +29,7 @@ from engine.curves.geometry import (
     eval_bspline,
     fit_bspline,
     is_closed,
+    is_closed_batch,
     load_curve,
     normalization,
     resample_arclength,
@@ -428,6 +429,25 @@ def test_resample_property(pts, n, closed):
 def test_is_closed(name, pts, closed):
     assert is_closed(pts) is closed
 
+
+
+@given(st.integers(2, 40), st.integers(1, 6), st.floats(0.5, 7.0), st.booleans(),
+       st.integers(0, 2 ** 31 - 1))
+def test_is_closed_batch_equals_is_closed_row_by_row(m, count, turn, stalls, seed):
+    """The vectorized rule gives is_closed's answer for every curve: arcs of any turn, with
+    repeated points (zero-length segments) and curves that do not move at all."""
+    rng = np.random.default_rng(seed)
+    curves = []
+    for _ in range(count):
+        t = np.sort(rng.uniform(0.0, turn, m)) if rng.random() < 0.5 else np.linspace(0.0, turn, m)
+        c = np.column_stack([np.cos(t), np.sin(t)]) * rng.uniform(0.1, 10.0) + rng.normal(size=2)
+        if stalls:
+            c[rng.integers(0, m, 2)] = c[rng.integers(0, m)]
+        if rng.random() < 0.1:
+            c[:] = c[0]
+        curves.append(c)
+    got = is_closed_batch(np.stack(curves))
+    assert got.dtype == bool and got.tolist() == [is_closed(c) for c in curves]
 
 def test_knots_follow_the_spec():
     k = 64

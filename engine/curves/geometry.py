@@ -21,7 +21,7 @@ from engine.curves.io import CurveError, load_curve
 
 __all__ = [
     "Affine", "CurveError", "Normalization", "arc_length", "bspline_knots", "bspline_matrix",
-    "eval_bspline", "fit_bspline", "is_closed", "load_curve", "normalization",
+    "eval_bspline", "fit_bspline", "is_closed", "is_closed_batch", "load_curve", "normalization",
     "resample_arclength", "target_points",
 ]
 
@@ -92,6 +92,31 @@ def is_closed(points) -> bool:
     return bool(gap <= CLOSED_GAP_MAX * length and
                 (gap <= CLOSED_GAP_SEGMENTS * h or gap <= CLOSED_GAP_FRACTION * length))
 
+
+def is_closed_batch(curves) -> np.ndarray:
+    """curves: (N, m, 2) finite points -> (N,) bool, `is_closed` of each curve (the same rule
+    and the same floating-point operations, vectorized over the curves)."""
+    p = np.asarray(curves, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] != 2:
+        raise ValueError(f"curves must have shape (N, m, 2), got {p.shape}")
+    n, m = p.shape[:2]
+    if m < 2 or n == 0:
+        return np.zeros(n, dtype=bool)
+    d = np.diff(p, axis=1)
+    seg = np.hypot(d[..., 0], d[..., 1])  # (N, m - 1)
+    length = seg.sum(axis=1)
+    gap = np.hypot(p[:, -1, 0] - p[:, 0, 0], p[:, -1, 1] - p[:, 0, 1])
+    moving = seg > 0
+    count = np.maximum(moving.sum(axis=1), 1)
+    ordered = np.sort(np.where(moving, seg, np.inf), axis=1)
+    rows = np.arange(n)
+    median = (ordered[rows, (count - 1) // 2] + ordered[rows, count // 2]) / 2
+    first = seg[rows, np.argmax(moving, axis=1)]
+    last = seg[rows, m - 2 - np.argmax(moving[:, ::-1], axis=1)]
+    h = np.maximum(np.maximum(median, first), last)
+    with np.errstate(invalid="ignore"):
+        return ((length > 0) & (gap <= CLOSED_GAP_MAX * length)
+                & ((gap <= CLOSED_GAP_SEGMENTS * h) | (gap <= CLOSED_GAP_FRACTION * length)))
 
 def bspline_knots(k: int = K_CTRL, closed: bool = False) -> np.ndarray:
     """-> knot vector of the cubic B-spline with k control points, float64, parameter units.

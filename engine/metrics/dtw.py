@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.curves.geometry import is_closed
+from engine.curves.geometry import is_closed, is_closed_batch
 from engine.metrics.dtw_invariant import cyclic_values
 from engine.metrics.dtw_kernels import (
     BAD_CANDIDATE,
@@ -223,8 +223,15 @@ def dtw_batch(
 def _closed_flags(closed, flat, offsets) -> np.ndarray:
     """(N,) bool closedness of packed candidates: None auto-detects each, a bool is for all."""
     n_c = offsets.shape[0] - 1
-    if closed is None:
-        return np.array([_auto_closed(flat[offsets[k]:offsets[k + 1]]) for k in range(n_c)], dtype=np.bool_)
+    if closed is None:  # vectorized over the candidates of each length
+        sizes = np.diff(offsets)
+        flags = np.zeros(n_c, dtype=np.bool_)
+        for size in np.unique(sizes):
+            rows = np.flatnonzero(sizes == size)
+            if size >= 2:
+                idx = offsets[rows][:, None] + np.arange(size)
+                flags[rows] = is_closed_batch(flat[idx])
+        return flags
     if np.ndim(closed) == 0:
         return np.full(n_c, bool(closed))
     flags = np.asarray(closed, dtype=np.bool_).reshape(-1)
