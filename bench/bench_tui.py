@@ -11,7 +11,8 @@ new Pareto plot every step). Peer: none (the figures are compared with the budge
 machine's load average is printed beside them.
 Run: python bench/bench_tui.py [--presses N] [--generator model|retrieval|hybrid] [--profile];
 with a fresh NUMBA_CACHE_DIR, "start-up" is the first screen on a fresh numba cache (the first
-size only: the second finds the kernels compiled).
+size only: the second finds the kernels compiled). "start-up" is the app's own timer (from its
+construction); the line below the first size gives the same moment since the process started.
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ async def _measure(size, presses: int, generator: str, profile: cProfile.Profile
         await _idle(app, pilot)
         while "first_screen" not in app.timings:
             await pilot.pause(0.01)
-        out = {"first_screen": app.timings["first_screen"], "n": len(app.pool)}
+        out = {"first_screen": app.timings["first_screen"], "n": len(app.pool), "age": _process_age()}
         out["first"], _ = await _redraws(app, pilot, ("3", "1"))
         await pilot.press("2")
         await pilot.pause()
@@ -99,6 +100,18 @@ async def _measure(size, presses: int, generator: str, profile: cProfile.Profile
         out["strategy"] = time.perf_counter() - t0
         out["strategy_run"] = app.timings["last_run"]
     return out
+
+
+def _process_age() -> float:
+    """Seconds since this process started (Linux /proc; imports included), or NaN elsewhere."""
+    try:
+        with open("/proc/self/stat") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/stat") as fh:
+            boot = float(next(line.split()[1] for line in fh if line.startswith("btime")))
+        return time.time() - (boot + ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError, StopIteration):
+        return float("nan")
 
 
 def _ms(xs) -> float:
@@ -126,6 +139,8 @@ def main() -> None:
               f"{_ms(p):5.1f} ({min(p) * 1e3:3.0f}-{max(p) * 1e3:3.0f}) {_ms(r['cpu']):5.1f} "
               f"{_ms(r['first']):6.1f} {_ms(r['alpha']):6.1f} {r['strategy']:8.2f} "
               f"{r['strategy_run']:5.2f}")
+        if size == (120, 40):
+            print(f"        first screen {r['age']:.2f} s after this process started (imports included)")
         if prof is not None:
             pstats.Stats(prof).sort_stats("cumulative").print_stats(40)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (budget: redraw <= 100 ms)")
