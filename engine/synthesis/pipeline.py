@@ -19,12 +19,14 @@
    crank revolution); dropped: 'does not move' (fewer than 4 poses, or a coupler that stays
    put), 'too few poses' (fewer than 8).
 5. Scoring: DTW against the target (`engine.dtw_batch`; dtw_mode 'plain', or 'invariant': the
-   minimum over start shifts of a closed path and both directions; default: invariant when
-   the target is closed, plain otherwise), CV_s / J_hat (`engine.smoothness_batch`), the
-   extra metrics.
+   minimum over start shifts of a closed path and both directions, by
+   `engine.metrics.dtw.dtw_align_batch`, the same values with the shift and direction that
+   give them; default: invariant when the target is closed, plain otherwise), CV_s / J_hat
+   (`engine.smoothness_batch`), the extra metrics.
 6. Alignment (`align=True`, the default): each candidate's mechanism moved, turned and scaled
-   as a whole to fit the target (`engine.synthesis.fidelity.align_parts`); its DTW never rises
-   and its smoothness does not change. `align=False` is the paper's pipeline exactly.
+   as a whole to fit the target (`engine.synthesis.fidelity.align_parts`, starting from the
+   scoring's shifts and directions); its DTW never rises and its smoothness does not change.
+   `align=False` is the paper's pipeline exactly.
 7. Selection (`engine.synthesis.selection`: min-max scores, argmin, Pareto front), then
    refinement of the top `refine` candidates for the pool's weights, which join the pool as
    'refined' candidates, and the selection again (`engine.synthesis.fidelity.refine_pool`).
