@@ -328,6 +328,8 @@ def _write_drawings(args, pool) -> str | None:
 
 def select(args) -> int:
     """`smoothsynth select`: synthesize, score and select; print the Pareto set, write outputs."""
+    from rich.console import Console
+
     from engine.synthesis.pipeline import synthesize
 
     checked = _checked_and_warm(args)
@@ -335,10 +337,11 @@ def select(args) -> int:
         return fail(checked)
     mech_type, curve, gen = checked
     try:
-        pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
-                          weights=args.weight, alpha=args.alpha, mech_type=mech_type,
-                          align=not args.no_align, refine=args.refine, seed=args.seed,
-                          dtw_mode=args.dtw_mode, model_path=args.model)
+        with Console(stderr=True).status("generating") as status:  # the phase, on stderr
+            pool = synthesize(curve, strategy=args.strategy, generator=gen, preset=args.preset,
+                              weights=args.weight, alpha=args.alpha, mech_type=mech_type,
+                              align=not args.no_align, refine=args.refine, seed=args.seed,
+                              dtw_mode=args.dtw_mode, model_path=args.model, progress=status.update)
     except ValueError as exc:  # e.g. a curve the fit cannot use
         return fail(exc)
     if pool.selected is None:
