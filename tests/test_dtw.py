@@ -259,6 +259,56 @@ def test_align_reproduces_value():
     assert open_res.shift == 0 and not open_res.closed
 
 
+def _random_path(rng, n, s, m):
+    """Per-row column intervals (lo, hi) of a random monotone path (0, s) -> (n - 1, s + m - 1)."""
+    steps = rng.permutation(np.r_[np.zeros(n - 1, int), np.ones(m - 1, int)])  # 0: down, 1: right
+    lo = np.empty(n, np.int64)
+    hi = np.empty(n, np.int64)
+    i, j = 0, s
+    lo[0] = s
+    for step in steps:
+        if step:
+            j += 1
+        else:
+            hi[i] = j
+            i += 1
+            lo[i] = j
+    hi[i] = j
+    return lo, hi
+
+
+@pytest.mark.parametrize("n, m", [(30, 41), (12, 5), (40, 90), (2, 3)])
+def test_band_sweeps_by_rows_and_diagonals_agree(n, m):
+    """The row and anti-diagonal sweeps of a band DP (and of the relaxed bound) give the
+    same values, and the same backtracked path."""
+    from engine.metrics import dtw_band as B
+
+    rng = np.random.default_rng(n * m)
+    tx, ty = rng.normal(size=(2, n))
+    cx2, cy2 = np.tile(rng.normal(size=(2, m)), 2)
+    rx, ry = cx2[::-1].copy(), cy2[::-1].copy()
+    for s in (0, 1, m - 1):
+        p_lo, p_hi = _random_path(rng, n, s, m)
+        q_lo, q_hi = _random_path(rng, n, s, m)
+        L, R = np.minimum(p_lo, q_lo), np.maximum(p_hi, q_hi)
+        dbuf = np.empty((n + m) * (n + 2))
+        rbuf = np.empty(n * (2 * m + 2))
+        v_d = B.band_dp(tx, ty, rx, ry, s, L, R, dbuf)
+        v_r = B.band_rows(tx, ty, cx2, cy2, L, R, rbuf)
+        assert v_d == v_r
+        paths = [np.empty((2, n), np.int64) for _ in range(2)]
+        B.backtrack(dbuf, (1 - s) * (n + 2) + 1, n + 3, n + 2, L, R, *paths[0])
+        B.backtrack(rbuf, 1, 2 * m + 2, 1, L, R, *paths[1])
+        np.testing.assert_array_equal(paths[0], paths[1])
+        a, b = s - 1, s + min(5, m)
+        exact = None
+        for bound in (np.inf, 0.5 * v_d, 2 * v_d):  # a finite bound may abandon: +inf
+            lb_d = B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, np.empty(3 * (n + 2)), bound)
+            lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, np.empty(2 * (2 * m + 1)), bound)
+            exact = lb_d if exact is None else exact
+            assert exact <= v_d and lb_d == lb_r == exact or (exact > bound and np.inf in (lb_d, lb_r))
+
+
 # ---------------------------------------------------------------- invariant DTW: properties
 
 

@@ -23,14 +23,18 @@ the brute force (`engine.metrics.dtw.dtw_invariant_bruteforce`) up to rounding i
 additions on tied paths (~1e-15 relative; in practice bit-identical).
 
 Speed-ups that keep it exact. (1) Only "pivot" shifts 0, 17, 34, ... go through the
-recursion (band DP + backtrack); the 16 shifts between two solved pivots share their band and
-run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a small
-subtree is solved, `_relaxed_lower_bound` (its band DP with the start and end free within the
+recursion (band DP + backtrack); the 16 shifts between two solved pivots share their band
+and run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a small
+subtree is solved, its relaxed bound (its band DP with the start and end free within the
 subtree's shifts: a superset of their paths, summed in the same order, so it bounds the
 floating-point values too) is compared with the best value found so far; a subtree whose
-bound is strictly larger is skipped. The caller (`engine.dtw`) solves each direction from the
-shift nearest the target's start point, and the reversed direction starts with the forward
-direction's best as its bound. Memory: O(n (n + m)) for the invariant kernel.
+bound is strictly larger is skipped. (3) The band DPs (`engine.metrics.dtw_band`) sweep a
+band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the paths of
+nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep pays a
+fixed cost on each of the n + m - 1 diagonals); both give the same values. The caller
+(`engine.dtw`) solves each direction from the shift nearest the target's start point, and
+the reversed direction starts with the forward direction's best as its bound. Memory:
+O(n (n + m)) for the invariant kernel.
 """
 
 from __future__ import annotations
@@ -38,98 +42,19 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
+from engine.metrics.dtw_band import (
+    ABANDON_EVERY,
+    backtrack,
+    band_dp,
+    band_rows,
+    min3,
+    relaxed_bound,
+    relaxed_bound_rows,
+)
+
 _LANES = 16  # shifts solved together at the leaves of the cyclic recursion
 _PRUNE_SPAN = 8  # subtrees of at most this many pivot gaps are tried against a bound
-_ABANDON_EVERY = 8  # leaf DPs test for early abandoning every this many rows
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _min3(a, b, c):
-    """min(a, b, c) as two compare-selects (vminsd/vminpd; no NaN handling needed)."""
-    v = a if a < b else b
-    return v if v < c else c
-
-
-@njit(cache=True, nogil=True)
-def _band_dp(tx, ty, rx, ry, s, L, R, buf):
-    """Squared DTW of shift `s` on the doubled grid restricted to columns [L[i], R[i]].
-
-    rx, ry: (2m,) doubled candidate, reversed (rx[p] = x of column 2m - 1 - p).
-    L, R: (n,) nondecreasing band bounds with L[0] == s and R[n-1] == s + m - 1.
-    buf: flat ((n + m) * (n + 2),) scratch; on return D(i, j) on the band is at
-    buf[(i + j - s + 1) * (n + 2) + i + 1] (diagonal-major, slot 0 and the slot past each
-    diagonal's end hold +inf).
-    """
-    n = tx.shape[0]
-    W = rx.shape[0]
-    m = W // 2
-    nd = n + m - 1
-    inf = np.inf
-    st = uint64(n + 2)
-    one = uint64(1)
-    for i in range(n + 2):
-        buf[i] = inf
-    # diagonal 0: the start cell (0, s)
-    ex = tx[0] - rx[W - 1 - s]
-    ey = ty[0] - ry[W - 1 - s]
-    buf[st] = inf
-    buf[st + one] = ex * ex + ey * ey
-    buf[st + uint64(2)] = inf
-    ilo = 0
-    ihi = 0
-    for q in range(1, nd):
-        k = s + q
-        while R[ilo] + ilo < k:
-            ilo += 1
-        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
-            ihi += 1
-        b0 = uint64(q + 1) * st + uint64(ilo)  # slot of cell ilo - 1 on diagonal q
-        b1 = b0 - st
-        b2 = b1 - st
-        p0 = uint64(W - 1 - k + ilo)
-        t0 = uint64(ilo)
-        for t in range(ihi - ilo + 1):
-            ut = uint64(t)
-            ex = tx[t0 + ut] - rx[p0 + ut]
-            ey = ty[t0 + ut] - ry[p0 + ut]
-            a = buf[b1 + ut]  # (i-1, j)
-            b = buf[b1 + ut + one]  # (i, j-1)
-            c = buf[b2 + ut]  # (i-1, j-1)
-            v = a if a < b else b
-            v = v if v < c else c
-            buf[b0 + ut + one] = v + (ex * ex + ey * ey)
-        buf[b0] = inf
-        buf[b0 + uint64(ihi - ilo + 2)] = inf
-    return buf[uint64(nd) * st + uint64(n)]
-
-
-@njit(cache=True, nogil=True)
-def _backtrack(buf, s, L, R, lo, hi):
-    """Row intervals lo[i]..hi[i] of one optimal path of `_band_dp`'s last call."""
-    n = L.shape[0]
-    st = n + 2
-    inf = np.inf
-    i = n - 1
-    j = R[n - 1]
-    lo[i] = j
-    hi[i] = j
-    while i > 0:
-        # slot of (i, j) is (i + j - s + 1) * st + i + 1
-        base = (i + j - s) * st + i  # slot of (i-1, j) and (i, j-1) minus their offsets
-        vd = buf[base - st] if L[i - 1] <= j - 1 <= R[i - 1] else inf  # (i-1, j-1)
-        vu = buf[base] if j <= R[i - 1] else inf  # (i-1, j)
-        vl = buf[base + 1] if j - 1 >= L[i] else inf  # (i, j-1)
-        if vd <= vu and vd <= vl:
-            i -= 1
-            j -= 1
-            hi[i] = j
-        elif vu <= vl:
-            i -= 1
-            hi[i] = j
-        else:
-            j -= 1
-        lo[i] = j
-    lo[0] = s
+_ROW_CELLS = 4000  # bands of fewer cells are swept by rows, wider ones by anti-diagonals
 
 
 @njit(cache=True, nogil=True)
@@ -139,7 +64,7 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
     Row-order DP over the band [L[i], R[i]] between the solved paths of shifts a and b;
     lane l starts at (0, a + 1 + l), which alone makes it that shift's band DP (cells left
     of the start stay +inf; cells right of its end column cannot reach the end cell).
-    Every _ABANDON_EVERY rows, if all of the row's costs exceed `bound` the DP stops and the
+    Every ABANDON_EVERY rows, if all of the row's costs exceed `bound` the DP stops and the
     shifts get +inf (costs never decrease along a path, in floating point too).
     cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1) * _LANES,) scratch.
     """
@@ -195,8 +120,8 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
             fo = co - uNL
             for l in range(nl):  # runtime trip count: left to the loop vectorizer
                 ul = uint64(l)
-                rows[co + ul] = _min3(rows[po + ul], rows[go + ul], rows[fo + ul]) + d
-        if i % _ABANDON_EVERY == 0 and i < n - 1:
+                rows[co + ul] = min3(rows[po + ul], rows[go + ul], rows[fo + ul]) + d
+        if i % ABANDON_EVERY == 0 and i < n - 1:
             for l in range(NL):
                 acc[l] = inf
             for j in range(L[i], R[i] + 1):
@@ -216,77 +141,6 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
     o = ((n - 1) & 1) * st
     for l in range(cnt):
         vals[a + 1 + l] = rows[o + (ks[l] + m) * NL + l]
-
-
-@njit(cache=True, nogil=True)
-def _relaxed_lower_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
-    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
-
-    The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
-    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
-    each shift's paths, with the same additions (rounding is monotone), so it is at most
-    every shift's computed value. Swept by anti-diagonals like `_band_dp` (the inner loop
-    vectorizes; only three diagonals are kept). Every _ABANDON_EVERY diagonals past the last
-    start cell and before the first end cell, it stops with +inf if two consecutive
-    diagonals (which every path crosses) exceed `bound` (costs never decrease along a path).
-    rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch.
-    """
-    n = tx.shape[0]
-    W = rx.shape[0]
-    m = W // 2
-    inf = np.inf
-    st = uint64(n + 2)
-    one = uint64(1)
-    for i in range(3 * (n + 2)):
-        diag[i] = inf
-    e_lo = max(a + m, L[n - 1])
-    e_hi = min(b + m - 2, R[n - 1])
-    lb = inf
-    ilo = 0
-    ihi = 0
-    c0 = uint64(0)  # this diagonal, the previous one, the one before
-    c1 = uint64(1)
-    c2 = uint64(2)
-    for k in range(L[0], n + e_hi):
-        while R[ilo] + ilo < k:
-            ilo += 1
-        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
-            ihi += 1
-        b0 = c0 * st + uint64(ilo)  # slot of cell ilo - 1 on this diagonal
-        b1 = c1 * st + uint64(ilo)
-        b2 = c2 * st + uint64(ilo)
-        p0 = uint64(W - 1 - k + ilo)
-        t0 = uint64(ilo)
-        for t in range(ihi - ilo + 1):
-            ut = uint64(t)
-            ex = tx[t0 + ut] - rx[p0 + ut]
-            ey = ty[t0 + ut] - ry[p0 + ut]
-            diag[b0 + ut + one] = _min3(diag[b1 + ut], diag[b1 + ut + one], diag[b2 + ut]) + (
-                ex * ex + ey * ey
-            )
-        diag[b0] = inf
-        diag[b0 + uint64(ihi - ilo + 2)] = inf
-        if ilo == 0 and k < b:  # a free start cell (0, k)
-            ex = tx[0] - rx[W - 1 - k]
-            ey = ty[0] - ry[W - 1 - k]
-            diag[b0 + one] = ex * ex + ey * ey
-        if ihi == n - 1 and k >= n - 1 + e_lo:  # a free end cell (n - 1, k - n + 1)
-            v = diag[c0 * st + uint64(n)]
-            lb = v if v < lb else lb
-        elif k >= b and k < n - 1 + e_lo and (k - b) % _ABANDON_EVERY == 0:
-            low = inf
-            for i in range(max(ilo - 1, 0), ihi + 1):
-                v = diag[c0 * st + uint64(i + 1)]
-                w = diag[c1 * st + uint64(i + 1)]
-                v = v if v < w else w
-                low = v if v < low else low
-            if low > bound:
-                return inf
-        tmp = c2
-        c2 = c1
-        c1 = c0
-        c0 = tmp
-    return lb
 
 
 @njit(cache=True, nogil=True)
@@ -315,15 +169,16 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
         ry[p] = cy[jj]
     n_piv = (m + G - 1) // G  # pivots 0..n_piv, pivot(u) = min(u * G, m)
     buf = np.empty((n + m) * (n + 2))
+    rbuf = np.empty(n * (W + 2))
     rows = np.empty(2 * (W + 1) * _LANES)
     diag = np.empty(3 * (n + 2))
     lo = np.empty((n_piv + 1, n), dtype=np.int64)
     hi = np.empty((n_piv + 1, n), dtype=np.int64)
     L = np.zeros(n, dtype=np.int64)
     R = np.full(n, m - 1, dtype=np.int64)
-    vals[0] = _band_dp(tx, ty, rx, ry, L[0], L, R, buf)  # L[0] == 0: not a literal
+    vals[0] = band_dp(tx, ty, rx, ry, L[0], L, R, buf)  # L[0] == 0: not a literal
     best = vals[0] if vals[0] < bound else bound
-    _backtrack(buf, 0, L, R, lo[0], hi[0])
+    backtrack(buf, n + 3, n + 3, n + 2, L, R, lo[0], hi[0])
     for i in range(n):
         lo[n_piv, i] = lo[0, i] + m
         hi[n_piv, i] = hi[0, i] + m
@@ -340,13 +195,18 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
         b = min(ub * G, m)
         if b - a < 2:
             continue
+        cells = 0
         for i in range(n):  # the band of every shift strictly between a and b
             la = lo[ua, i]
             rb = hi[ub, i]
             L[i] = la if la > a + 1 else a + 1
             R[i] = rb if rb < b + m - 2 else b + m - 2
+            cells += R[i] - L[i] + 1
         if prune and ub - ua <= _PRUNE_SPAN:
-            lb = _relaxed_lower_bound(tx, ty, rx, ry, a, b, L, R, diag, best)
+            if cells < _ROW_CELLS:
+                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, rows, best)
+            else:
+                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, best)
             if lb > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
@@ -359,15 +219,21 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
             continue
         uk = (ua + ub) // 2
         k = uk * G
+        cells = 0
         for i in range(n):
             if L[i] < k:
                 L[i] = k
             if R[i] > k + m - 1:
                 R[i] = k + m - 1
-        vals[k] = _band_dp(tx, ty, rx, ry, k, L, R, buf)
+            cells += R[i] - L[i] + 1
+        if cells < _ROW_CELLS:
+            vals[k] = band_rows(tx, ty, cx2, cy2, L, R, rbuf)
+            backtrack(rbuf, 1, W + 2, 1, L, R, lo[uk], hi[uk])
+        else:
+            vals[k] = band_dp(tx, ty, rx, ry, k, L, R, buf)
+            backtrack(buf, (1 - k) * (n + 2) + 1, n + 3, n + 2, L, R, lo[uk], hi[uk])
         if vals[k] < best:
             best = vals[k]
-        _backtrack(buf, k, L, R, lo[uk], hi[uk])
         for i in range(n):  # clamp between the neighbours: keeps the stored paths ordered
             v = lo[uk, i]
             if v < lo[ua, i]:

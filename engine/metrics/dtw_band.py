@@ -1,0 +1,271 @@
+"""Band DP kernels of the exact cyclic-shift DTW (`engine.metrics.dtw_invariant`).
+
+A band is a column interval [L[i], R[i]] per target row of the doubled grid (target rows,
+candidate repeated twice along the columns), both nondecreasing. `band_dp` solves one shift
+inside a band by anti-diagonals (vectorized along each diagonal; a fixed cost per diagonal)
+and `band_rows` by rows (no per-diagonal cost, but a serial dependency along each row: the
+cheaper one on narrow bands); both keep the whole band for `backtrack`. `relaxed_bound` and
+`relaxed_bound_rows` are the same two sweeps of the subtree lower bound (start and end free),
+keeping two or three lines only. The caller picks the sweep by the band's cell count; the
+values are identical (every cell is min(three neighbours) + distance, whatever the order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, uint64
+
+ABANDON_EVERY = 8  # the DPs that may abandon test for it every this many rows / diagonals
+
+__all__ = ["ABANDON_EVERY", "backtrack", "band_dp", "band_rows", "min3", "relaxed_bound", "relaxed_bound_rows"]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def min3(a, b, c):
+    """min(a, b, c) as two compare-selects (vminsd/vminpd; no NaN handling needed)."""
+    v = a if a < b else b
+    return v if v < c else c
+
+
+@njit(cache=True, nogil=True)
+def band_dp(tx, ty, rx, ry, s, L, R, buf):
+    """Squared DTW of shift `s` on the doubled grid restricted to columns [L[i], R[i]].
+
+    rx, ry: (2m,) doubled candidate, reversed (rx[p] = x of column 2m - 1 - p).
+    L, R: (n,) nondecreasing band bounds with L[0] == s and R[n-1] == s + m - 1.
+    buf: flat ((n + m) * (n + 2),) scratch; on return D(i, j) on the band is at
+    buf[(i + j - s + 1) * (n + 2) + i + 1] (diagonal-major, slot 0 and the slot past each
+    diagonal's end hold +inf).
+    """
+    n = tx.shape[0]
+    W = rx.shape[0]
+    m = W // 2
+    nd = n + m - 1
+    inf = np.inf
+    st = uint64(n + 2)
+    one = uint64(1)
+    for i in range(n + 2):
+        buf[i] = inf
+    # diagonal 0: the start cell (0, s)
+    ex = tx[0] - rx[W - 1 - s]
+    ey = ty[0] - ry[W - 1 - s]
+    buf[st] = inf
+    buf[st + one] = ex * ex + ey * ey
+    buf[st + uint64(2)] = inf
+    ilo = 0
+    ihi = 0
+    for q in range(1, nd):
+        k = s + q
+        while R[ilo] + ilo < k:
+            ilo += 1
+        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
+            ihi += 1
+        b0 = uint64(q + 1) * st + uint64(ilo)  # slot of cell ilo - 1 on diagonal q
+        b1 = b0 - st
+        b2 = b1 - st
+        p0 = uint64(W - 1 - k + ilo)
+        t0 = uint64(ilo)
+        for t in range(ihi - ilo + 1):
+            ut = uint64(t)
+            ex = tx[t0 + ut] - rx[p0 + ut]
+            ey = ty[t0 + ut] - ry[p0 + ut]
+            a = buf[b1 + ut]  # (i-1, j)
+            b = buf[b1 + ut + one]  # (i, j-1)
+            c = buf[b2 + ut]  # (i-1, j-1)
+            v = a if a < b else b
+            v = v if v < c else c
+            buf[b0 + ut + one] = v + (ex * ex + ey * ey)
+        buf[b0] = inf
+        buf[b0 + uint64(ihi - ilo + 2)] = inf
+    return buf[uint64(nd) * st + uint64(n)]
+
+
+@njit(cache=True, nogil=True)
+def band_rows(tx, ty, cx2, cy2, L, R, buf):
+    """`band_dp` swept by rows: no per-diagonal overhead, so cheaper on narrow bands (the
+    left neighbour is a serial dependency). Same values. cx2, cy2: (2m,) doubled candidate;
+    buf: flat (n * (2m + 2),) scratch; on return D(i, j) on the band is at
+    buf[i * (2m + 2) + j + 1]; each row's slot before its band holds +inf."""
+    n = tx.shape[0]
+    st = cx2.shape[0] + 2
+    inf = np.inf
+    buf[L[0]] = inf
+    v = 0.0
+    for j in range(L[0], R[0] + 1):  # row 0 from the start cell (0, L[0])
+        ex = tx[0] - cx2[j]
+        ey = ty[0] - cy2[j]
+        v = v + (ex * ex + ey * ey)
+        buf[j + 1] = v
+    for i in range(1, n):
+        p = uint64((i - 1) * st)
+        c = uint64(i * st)
+        for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
+            buf[p + uint64(j + 1)] = inf
+        buf[c + uint64(L[i])] = inf
+        x0 = tx[i]
+        y0 = ty[i]
+        v = inf  # the left neighbour, kept in a register along the row
+        for j in range(L[i], R[i] + 1):
+            uj = uint64(j)
+            ex = x0 - cx2[uj]
+            ey = y0 - cy2[uj]
+            v = min3(buf[p + uj + uint64(1)], buf[p + uj], v) + (ex * ex + ey * ey)
+            buf[c + uj + uint64(1)] = v
+    return buf[(n - 1) * st + R[n - 1] + 1]
+
+
+@njit(cache=True, nogil=True)
+def backtrack(buf, c0, A, B, L, R, lo, hi):
+    """Row intervals lo[i]..hi[i] of one optimal path of a band DP whose D(i, j) is at
+    buf[c0 + i * A + j * B] (`band_dp` or `band_rows`, last call)."""
+    n = L.shape[0]
+    inf = np.inf
+    i = n - 1
+    j = R[n - 1]
+    lo[i] = j
+    hi[i] = j
+    while i > 0:
+        o = c0 + i * A + j * B  # slot of (i, j)
+        vd = buf[o - A - B] if L[i - 1] <= j - 1 <= R[i - 1] else inf  # (i-1, j-1)
+        vu = buf[o - A] if j <= R[i - 1] else inf  # (i-1, j)
+        vl = buf[o - B] if j - 1 >= L[i] else inf  # (i, j-1)
+        if vd <= vu and vd <= vl:
+            i -= 1
+            j -= 1
+            hi[i] = j
+        elif vu <= vl:
+            i -= 1
+            hi[i] = j
+        else:
+            j -= 1
+        lo[i] = j
+    lo[0] = L[0]
+
+
+@njit(cache=True, nogil=True)
+def relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
+    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
+
+    The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
+    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
+    each shift's paths, with the same additions (rounding is monotone), so it is at most
+    every shift's computed value. Swept by anti-diagonals like `band_dp` (the inner loop
+    vectorizes; only three diagonals are kept). Every ABANDON_EVERY diagonals past the last
+    start cell and before the first end cell, it stops with +inf if two consecutive
+    diagonals (which every path crosses) exceed `bound` (costs never decrease along a path).
+    rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch.
+    """
+    n = tx.shape[0]
+    W = rx.shape[0]
+    m = W // 2
+    inf = np.inf
+    st = uint64(n + 2)
+    one = uint64(1)
+    for i in range(3 * (n + 2)):
+        diag[i] = inf
+    e_lo = max(a + m, L[n - 1])
+    e_hi = min(b + m - 2, R[n - 1])
+    lb = inf
+    ilo = 0
+    ihi = 0
+    c0 = uint64(0)  # this diagonal, the previous one, the one before
+    c1 = uint64(1)
+    c2 = uint64(2)
+    for k in range(L[0], n + e_hi):
+        while R[ilo] + ilo < k:
+            ilo += 1
+        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
+            ihi += 1
+        b0 = c0 * st + uint64(ilo)  # slot of cell ilo - 1 on this diagonal
+        b1 = c1 * st + uint64(ilo)
+        b2 = c2 * st + uint64(ilo)
+        p0 = uint64(W - 1 - k + ilo)
+        t0 = uint64(ilo)
+        for t in range(ihi - ilo + 1):
+            ut = uint64(t)
+            ex = tx[t0 + ut] - rx[p0 + ut]
+            ey = ty[t0 + ut] - ry[p0 + ut]
+            diag[b0 + ut + one] = min3(diag[b1 + ut], diag[b1 + ut + one], diag[b2 + ut]) + (
+                ex * ex + ey * ey
+            )
+        diag[b0] = inf
+        diag[b0 + uint64(ihi - ilo + 2)] = inf
+        if ilo == 0 and k < b:  # a free start cell (0, k)
+            ex = tx[0] - rx[W - 1 - k]
+            ey = ty[0] - ry[W - 1 - k]
+            diag[b0 + one] = ex * ex + ey * ey
+        if ihi == n - 1 and k >= n - 1 + e_lo:  # a free end cell (n - 1, k - n + 1)
+            v = diag[c0 * st + uint64(n)]
+            lb = v if v < lb else lb
+        elif k >= b and k < n - 1 + e_lo and (k - b) % ABANDON_EVERY == 0:
+            low = inf
+            for i in range(max(ilo - 1, 0), ihi + 1):
+                v = diag[c0 * st + uint64(i + 1)]
+                w = diag[c1 * st + uint64(i + 1)]
+                v = v if v < w else w
+                low = v if v < low else low
+            if low > bound:
+                return inf
+        tmp = c2
+        c2 = c1
+        c1 = c0
+        c0 = tmp
+    return lb
+
+
+@njit(cache=True, nogil=True)
+def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
+    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
+
+    The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
+    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
+    each shift's paths, with the same additions in the same order (rounding is monotone), so
+    it is at most every shift's computed value. Stops with +inf as soon as a whole row
+    exceeds `bound` (costs never decrease along a path).
+    cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1),) scratch.
+    """
+    n = tx.shape[0]
+    W = cx2.shape[0]
+    m = W // 2
+    st = W + 1  # one row; column j of row r is slot r * st + j + 1
+    inf = np.inf
+    rows[L[0]] = inf
+    low = inf
+    for j in range(L[0], R[0] + 1):
+        ex = tx[0] - cx2[j]
+        ey = ty[0] - cy2[j]
+        left = 0.0 if j < b else rows[j]
+        v = left + (ex * ex + ey * ey)
+        rows[j + 1] = v
+        low = v if v < low else low
+    if low > bound:
+        return inf
+    for i in range(1, n):
+        pb = ((i - 1) & 1) * st
+        cb = (i & 1) * st
+        for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
+            rows[pb + j + 1] = inf
+        rows[pb + L[i - 1]] = inf
+        rows[cb + L[i]] = inf
+        x0 = tx[i]
+        y0 = ty[i]
+        low = inf
+        v = inf  # the left neighbour, kept in a register along the row
+        base = uint64(L[i])
+        up = uint64(pb) + base  # slot of column j - 1 in the previous row
+        cur = uint64(cb) + base + uint64(1)
+        for t in range(R[i] - L[i] + 1):
+            ut = uint64(t)
+            ex = x0 - cx2[base + ut]
+            ey = y0 - cy2[base + ut]
+            v = min3(rows[up + ut + uint64(1)], rows[up + ut], v) + (ex * ex + ey * ey)
+            rows[cur + ut] = v
+            low = v if v < low else low
+        if low > bound:
+            return inf
+    o = ((n - 1) & 1) * st
+    lb = inf
+    for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
+        v = rows[o + j + 1]
+        lb = v if v < lb else lb
+    return lb
