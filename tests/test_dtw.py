@@ -12,6 +12,7 @@ from engine.metrics.dtw import (
     DTWAlignment,
     dtw,
     dtw_align,
+    dtw_align_batch,
     dtw_batch,
     dtw_invariant_bruteforce,
     dtw_shift_values,
@@ -291,14 +292,14 @@ def test_band_sweeps_by_rows_and_diagonals_agree(n, m):
         p_lo, p_hi = _random_path(rng, n, s, m)
         q_lo, q_hi = _random_path(rng, n, s, m)
         L, R = np.minimum(p_lo, q_lo), np.maximum(p_hi, q_hi)
-        dbuf = np.empty((n + m) * (n + 2))
-        rbuf = np.empty(n * (2 * m + 2))
-        v_d = B.band_dp(tx, ty, rx, ry, s, L, R, dbuf)
-        v_r = B.band_rows(tx, ty, cx2, cy2, L, R, rbuf)
+        dbuf, dbase = np.empty((n + m) * (n + 2)), np.empty(n, np.int64)
+        rbuf, rbase = np.full(int((R - L + 1).sum()) + 2 * m + n, np.nan), np.empty(n, np.int64)
+        v_d = B.band_dp(tx, ty, rx, ry, s, L, R, dbuf, dbase)
+        v_r = B.band_rows(tx, ty, cx2, cy2, L, R, rbuf, rbase)
         assert v_d == v_r
         paths = [np.empty((2, n), np.int64) for _ in range(2)]
-        B.backtrack(dbuf, (1 - s) * (n + 2) + 1, n + 3, n + 2, L, R, *paths[0])
-        B.backtrack(rbuf, 1, 2 * m + 2, 1, L, R, *paths[1])
+        B.backtrack(dbuf, dbase, n + 2, L, R, *paths[0])
+        B.backtrack(rbuf, rbase, 1, L, R, *paths[1])
         np.testing.assert_array_equal(paths[0], paths[1])
         a, b = s - 1, s + min(5, m)
         exact = None
@@ -307,6 +308,43 @@ def test_band_sweeps_by_rows_and_diagonals_agree(n, m):
             lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, np.empty(2 * (2 * m + 1)), bound)
             exact = lb_d if exact is None else exact
             assert exact <= v_d and lb_d == lb_r == exact or (exact > bound and np.inf in (lb_d, lb_r))
+
+
+def test_ragged_invariant_batch_shares_scratch():
+    """A batch reuses one scratch sized for its longest candidate: ragged sizes (tiny m,
+    m != 360, reversed near-copies that the reverse direction wins) give the per-pair and
+    brute-force values and alignments."""
+    rng = np.random.default_rng(13)
+    t = _closed_curve(rng, 50)
+    base = _closed_curve(np.random.default_rng(13), 100)
+    cands = [_closed_curve(rng, m, noise=0.02) for m in (1, 2, 3, 7, 97, 130)]
+    cands += [1.03 * np.roll(base, 41, axis=0)[::-1], np.roll(base, 7, axis=0) + 0.01]
+    flags = np.ones(len(cands), bool)
+    batch = dtw_batch(t, cands, invariant=True, closed=flags)
+    np.testing.assert_array_equal(batch, [dtw(t, c, invariant=True, closed=True) for c in cands])
+    for c, v in zip(cands, batch):
+        assert abs(v - dtw_invariant_bruteforce(t, c, closed=True)) <= 1e-12
+    values, shifts, revs = dtw_align_batch(t, cands, closed=flags)
+    np.testing.assert_array_equal(values, batch)
+    assert list(revs[-2:]) == [True, False]
+    for c, v, k, r in zip(cands, values, shifts, revs):
+        a = dtw_align(t, c, closed=True)
+        assert (a.value, a.shift, a.reversed) == (v, k, r)
+
+
+def test_align_tie_goes_forward_then_smallest_shift():
+    """An out-and-back candidate whose reversal is a roll of it: both directions reach the
+    same minimum, and the alignment is the forward direction's smallest minimizing shift."""
+    rng = np.random.default_rng(5)
+    th = np.linspace(0, 2.5, 31)
+    q = np.c_[np.cos(th), np.sin(2 * th)] + 0.1 * rng.normal(size=(31, 2))
+    c = np.r_[q, q[-2:0:-1]]
+    assert np.array_equal(c[::-1], np.roll(c, -1, axis=0))
+    t = c[::2] + 0.05 * rng.normal(size=(30, 2))
+    value, shift, rev = dtw_align(t, c, closed=True)
+    fwd = _shift_values_bruteforce(t, c)
+    assert not rev and value == pytest.approx(fwd.min(), rel=1e-12)
+    assert shift == int(np.flatnonzero(fwd <= fwd.min() * (1 + 1e-12))[0])
 
 
 # ---------------------------------------------------------------- invariant DTW: properties

@@ -28,14 +28,14 @@ def min3(a, b, c):
 
 
 @njit(cache=True, nogil=True)
-def band_dp(tx, ty, rx, ry, s, L, R, buf):
+def band_dp(tx, ty, rx, ry, s, L, R, buf, base):
     """Squared DTW of shift `s` on the doubled grid restricted to columns [L[i], R[i]].
 
     rx, ry: (2m,) doubled candidate, reversed (rx[p] = x of column 2m - 1 - p).
     L, R: (n,) nondecreasing band bounds with L[0] == s and R[n-1] == s + m - 1.
     buf: flat ((n + m) * (n + 2),) scratch; on return D(i, j) on the band is at
-    buf[(i + j - s + 1) * (n + 2) + i + 1] (diagonal-major, slot 0 and the slot past each
-    diagonal's end hold +inf).
+    buf[(i + j - s + 1) * (n + 2) + i + 1] = buf[base[i] + j * (n + 2)] (diagonal-major,
+    slot 0 and the slot past each diagonal's end hold +inf).
     """
     n = tx.shape[0]
     W = rx.shape[0]
@@ -44,6 +44,8 @@ def band_dp(tx, ty, rx, ry, s, L, R, buf):
     inf = np.inf
     st = uint64(n + 2)
     one = uint64(1)
+    for i in range(n):
+        base[i] = (1 - s) * (n + 2) + i * (n + 3) + 1
     for i in range(n + 2):
         buf[i] = inf
     # diagonal 0: the start cell (0, s)
@@ -81,43 +83,50 @@ def band_dp(tx, ty, rx, ry, s, L, R, buf):
 
 
 @njit(cache=True, nogil=True)
-def band_rows(tx, ty, cx2, cy2, L, R, buf):
+def band_rows(tx, ty, cx2, cy2, L, R, buf, base):
     """`band_dp` swept by rows: no per-diagonal overhead, so cheaper on narrow bands (the
-    left neighbour is a serial dependency). Same values. cx2, cy2: (2m,) doubled candidate;
-    buf: flat (n * (2m + 2),) scratch; on return D(i, j) on the band is at
-    buf[i * (2m + 2) + j + 1]; each row's slot before its band holds +inf."""
+    left neighbour is a serial dependency). Same values. cx2, cy2: (2m,) doubled candidate.
+
+    Rows are packed: row i holds columns L[i] - 1 (+inf) .. R[i + 1] (the part past R[i] is
+    +inf for the next row to read), so buf needs cells + 2m + n slots. On return D(i, j) on
+    the band is at buf[base[i] + j].
+    """
     n = tx.shape[0]
-    st = cx2.shape[0] + 2
     inf = np.inf
-    buf[L[0]] = inf
+    off = 0
+    for i in range(n):
+        base[i] = off + 1 - L[i]
+        off += (R[i + 1] if i + 1 < n else R[i]) - L[i] + 2
+    buf[base[0] + L[0] - 1] = inf
     v = 0.0
     for j in range(L[0], R[0] + 1):  # row 0 from the start cell (0, L[0])
         ex = tx[0] - cx2[j]
         ey = ty[0] - cy2[j]
         v = v + (ex * ex + ey * ey)
-        buf[j + 1] = v
+        buf[base[0] + j] = v
     for i in range(1, n):
-        p = uint64((i - 1) * st)
-        c = uint64(i * st)
+        p = uint64(base[i - 1] + L[i])  # slot of (i - 1, L[i])
+        c = uint64(base[i] + L[i])
         for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
-            buf[p + uint64(j + 1)] = inf
-        buf[c + uint64(L[i])] = inf
+            buf[base[i - 1] + j] = inf
+        buf[c - uint64(1)] = inf
         x0 = tx[i]
         y0 = ty[i]
         v = inf  # the left neighbour, kept in a register along the row
-        for j in range(L[i], R[i] + 1):
-            uj = uint64(j)
-            ex = x0 - cx2[uj]
-            ey = y0 - cy2[uj]
-            v = min3(buf[p + uj + uint64(1)], buf[p + uj], v) + (ex * ex + ey * ey)
-            buf[c + uj + uint64(1)] = v
-    return buf[(n - 1) * st + R[n - 1] + 1]
+        cj = uint64(L[i])
+        for t in range(R[i] - L[i] + 1):
+            ut = uint64(t)
+            ex = x0 - cx2[cj + ut]
+            ey = y0 - cy2[cj + ut]
+            v = min3(buf[p + ut], buf[p + ut - uint64(1)], v) + (ex * ex + ey * ey)
+            buf[c + ut] = v
+    return buf[base[n - 1] + R[n - 1]]
 
 
 @njit(cache=True, nogil=True)
-def backtrack(buf, c0, A, B, L, R, lo, hi):
+def backtrack(buf, base, B, L, R, lo, hi):
     """Row intervals lo[i]..hi[i] of one optimal path of a band DP whose D(i, j) is at
-    buf[c0 + i * A + j * B] (`band_dp` or `band_rows`, last call)."""
+    buf[base[i] + j * B] (`band_dp`: B = n + 2; `band_rows`: B = 1), last call."""
     n = L.shape[0]
     inf = np.inf
     i = n - 1
@@ -125,9 +134,10 @@ def backtrack(buf, c0, A, B, L, R, lo, hi):
     lo[i] = j
     hi[i] = j
     while i > 0:
-        o = c0 + i * A + j * B  # slot of (i, j)
-        vd = buf[o - A - B] if L[i - 1] <= j - 1 <= R[i - 1] else inf  # (i-1, j-1)
-        vu = buf[o - A] if j <= R[i - 1] else inf  # (i-1, j)
+        o = base[i] + j * B  # slot of (i, j)
+        u = base[i - 1] + j * B  # slot of (i - 1, j)
+        vd = buf[u - B] if L[i - 1] <= j - 1 <= R[i - 1] else inf  # (i-1, j-1)
+        vu = buf[u] if j <= R[i - 1] else inf  # (i-1, j)
         vl = buf[o - B] if j - 1 >= L[i] else inf  # (i, j-1)
         if vd <= vu and vd <= vl:
             i -= 1

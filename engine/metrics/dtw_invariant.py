@@ -31,10 +31,12 @@ floating-point values too) is compared with the best value found so far; a subtr
 bound is strictly larger is skipped. (3) The band DPs (`engine.metrics.dtw_band`) sweep a
 band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the paths of
 nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep pays a
-fixed cost on each of the n + m - 1 diagonals); both give the same values. The caller
-(`engine.dtw`) solves each direction from the shift nearest the target's start point, and
-the reversed direction starts with the forward direction's best as its bound. Memory:
-O(n (n + m)) for the invariant kernel.
+fixed cost on each of the n + m - 1 diagonals); both give the same values. The invariant
+caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that its shift
+0 starts at the candidate point nearest the target's start, runs `cyclic_start` of both
+directions first, then `cyclic_finish` of the direction with the smaller first value, then
+the other one with the first one's best as its bound. Memory: O(n (n + m)) for the invariant
+kernel, in one `scratch` per call (a batch shares one).
 """
 
 from __future__ import annotations
@@ -144,8 +146,80 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
 
 
 @njit(cache=True, nogil=True)
+def _doubled(cx, cy):
+    """(cx2, cy2, rx, ry): the (m,) candidate repeated twice, and that reversed, all (2m,)."""
+    m = cx.shape[0]
+    W = 2 * m
+    cx2 = np.empty(W)
+    cy2 = np.empty(W)
+    rx = np.empty(W)
+    ry = np.empty(W)
+    for p in range(W):
+        cx2[p] = cx[p % m]
+        cy2[p] = cy[p % m]
+        rx[p] = cx[(W - 1 - p) % m]
+        ry[p] = cy[(W - 1 - p) % m]
+    return cx2, cy2, rx, ry
+
+
+@njit(cache=True, nogil=True)
+def path_store(n, m):
+    """(lo, hi): room for the paths of the pivots 0..n_piv (`cyclic_start`, `cyclic_finish`)."""
+    n_piv = (m + _LANES) // (_LANES + 1)  # pivot(u) = min(u * (_LANES + 1), m)
+    return np.empty((n_piv + 1, n), dtype=np.int64), np.empty((n_piv + 1, n), dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def scratch(n, m):
+    """The scratch arrays of `cyclic_start` / `cyclic_finish` for an (n,) target and (m,)
+    candidate, allocated once by the caller (large blocks freed and allocated again can cost
+    page faults): the diagonal-major band, the packed rows of a narrow band, the leaf rows,
+    the bound's diagonals, the band's row offsets."""
+    return (np.empty((n + m) * (n + 2)), np.empty(_ROW_CELLS + 2 * m + n), np.empty(2 * (2 * m + 1) * _LANES),
+            np.empty(3 * (n + 2)), np.empty(n, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def scratch_for(work, n, m):
+    """Views of a larger `scratch` sized exactly for an (n,) target and (m,) candidate."""
+    buf, rbuf, rows, diag, base = work
+    return (buf[:(n + m) * (n + 2)], rbuf[:_ROW_CELLS + 2 * m + n], rows[:2 * (2 * m + 1) * _LANES],
+            diag[:3 * (n + 2)], base[:n])
+
+
+@njit(cache=True, nogil=True)
+def cyclic_start(tx, ty, cx, cy, lo, hi, work):
+    """Squared DTW of shift 0 on the full grid; stores its path and the path's translate by
+    m (the last pivot) in `path_store`'s lo, hi. work: `scratch`."""
+    n = tx.shape[0]
+    m = cx.shape[0]
+    rx, ry = _doubled(cx, cy)[2:]
+    buf = work[0]
+    L = np.zeros(n, dtype=np.int64)
+    R = np.full(n, m - 1, dtype=np.int64)
+    base = work[4]
+    v = band_dp(tx, ty, rx, ry, L[0], L, R, buf, base)  # L[0] == 0: not a literal
+    backtrack(buf, base, n + 2, L, R, lo[0], hi[0])
+    for i in range(n):
+        lo[-1, i] = lo[0, i] + m
+        hi[-1, i] = hi[0, i] + m
+    return v
+
+
+@njit(cache=True, nogil=True)
 def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
-    """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m.
+    """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m:
+    `cyclic_start`, then `cyclic_finish`."""
+    lo, hi = path_store(tx.shape[0], cx.shape[0])
+    work = scratch(tx.shape[0], cx.shape[0])
+    v0 = cyclic_start(tx, ty, cx, cy, lo, hi, work)
+    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work)
+
+
+@njit(cache=True, nogil=True)
+def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
+    """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m, given
+    shift 0's value v0 and the paths lo, hi of `cyclic_start` (work: `scratch`).
 
     Maes' divide and conquer on the doubled grid (module docstring) over "pivot" shifts
     u * (_LANES + 1); the _LANES shifts between two solved pivots go through `_leaf_lanes`.
@@ -155,33 +229,14 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     """
     n = tx.shape[0]
     m = cx.shape[0]
-    W = 2 * m
     G = _LANES + 1
-    rx = np.empty(W)
-    ry = np.empty(W)
-    cx2 = np.empty(W)
-    cy2 = np.empty(W)
-    for p in range(W):
-        cx2[p] = cx[p % m]
-        cy2[p] = cy[p % m]
-        jj = (W - 1 - p) % m
-        rx[p] = cx[jj]
-        ry[p] = cy[jj]
-    n_piv = (m + G - 1) // G  # pivots 0..n_piv, pivot(u) = min(u * G, m)
-    buf = np.empty((n + m) * (n + 2))
-    rbuf = np.empty(n * (W + 2))
-    rows = np.empty(2 * (W + 1) * _LANES)
-    diag = np.empty(3 * (n + 2))
-    lo = np.empty((n_piv + 1, n), dtype=np.int64)
-    hi = np.empty((n_piv + 1, n), dtype=np.int64)
-    L = np.zeros(n, dtype=np.int64)
-    R = np.full(n, m - 1, dtype=np.int64)
-    vals[0] = band_dp(tx, ty, rx, ry, L[0], L, R, buf)  # L[0] == 0: not a literal
-    best = vals[0] if vals[0] < bound else bound
-    backtrack(buf, n + 3, n + 3, n + 2, L, R, lo[0], hi[0])
-    for i in range(n):
-        lo[n_piv, i] = lo[0, i] + m
-        hi[n_piv, i] = hi[0, i] + m
+    cx2, cy2, rx, ry = _doubled(cx, cy)
+    n_piv = lo.shape[0] - 1
+    buf, rbuf, rows, diag, base = work
+    L = np.empty(n, dtype=np.int64)
+    R = np.empty(n, dtype=np.int64)
+    vals[0] = v0
+    best = v0 if v0 < bound else bound
     sa = np.empty(128, dtype=np.int64)
     sb = np.empty(128, dtype=np.int64)
     sa[0] = 0
@@ -227,11 +282,11 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
                 R[i] = k + m - 1
             cells += R[i] - L[i] + 1
         if cells < _ROW_CELLS:
-            vals[k] = band_rows(tx, ty, cx2, cy2, L, R, rbuf)
-            backtrack(rbuf, 1, W + 2, 1, L, R, lo[uk], hi[uk])
+            vals[k] = band_rows(tx, ty, cx2, cy2, L, R, rbuf, base)
+            backtrack(rbuf, base, 1, L, R, lo[uk], hi[uk])
         else:
-            vals[k] = band_dp(tx, ty, rx, ry, k, L, R, buf)
-            backtrack(buf, (1 - k) * (n + 2) + 1, n + 3, n + 2, L, R, lo[uk], hi[uk])
+            vals[k] = band_dp(tx, ty, rx, ry, k, L, R, buf, base)
+            backtrack(buf, base, n + 2, L, R, lo[uk], hi[uk])
         if vals[k] < best:
             best = vals[k]
         for i in range(n):  # clamp between the neighbours: keeps the stored paths ordered

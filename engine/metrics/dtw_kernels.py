@@ -10,13 +10,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-from engine.metrics.dtw_invariant import cyclic_values
+from engine.metrics.dtw_invariant import cyclic_finish, cyclic_start, path_store, scratch, scratch_for
 
 OK, BAD_TARGET, BAD_CANDIDATE, FLAT_TARGET = 0, 1, 2, 3  # prepare's status codes
 
 __all__ = ["BAD_CANDIDATE", "BAD_TARGET", "FLAT_TARGET", "OK", "align_values", "all_finite",
-           "batch_values", "bruteforce_values", "dtw_sq", "invariant_sq", "nearest_start", "normalize",
-           "prepare", "rolled_values", "target_stats"]
+           "batch_values", "bruteforce_values", "dtw_sq", "invariant_into", "invariant_sq", "longest",
+           "nearest_start", "normalize", "prepare", "rolled", "target_stats"]
 
 
 @njit(cache=True, nogil=True)
@@ -152,32 +152,36 @@ def nearest_start(tx, ty, cx, cy):
 
 
 @njit(cache=True, nogil=True)
-def rolled_values(tx, ty, cx, cy, vals, bound):
-    """`cyclic_values` with pruning, solved from the shift nearest the target's start.
-
-    The candidate is rolled so that its first full DP is the likely best shift (a tight
-    bound early); vals[k] is still indexed by the shift of the unrolled candidate.
-    """
+def rolled(cx, cy, g):
+    """The (m,) candidate rolled so that its point g comes first: (sx, sy)."""
     m = cx.shape[0]
-    g = nearest_start(tx, ty, cx, cy)
     sx = np.empty(m)
     sy = np.empty(m)
     for j in range(m):
         sx[j] = cx[(j + g) % m]
         sy[j] = cy[(j + g) % m]
-    rolled = np.empty(m)
-    cyclic_values(tx, ty, sx, sy, rolled, bound, m > 0)  # True as a runtime value
-    for k in range(m):
-        vals[(k + g) % m] = rolled[k]
+    return sx, sy
 
 
 @njit(cache=True, nogil=True)
 def invariant_sq(tx, ty, cx, cy, closed, out):
-    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
+    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed
+    (`invariant_into` with its own scratch)."""
+    invariant_into(tx, ty, cx, cy, closed, out, scratch(tx.shape[0], cx.shape[0]))
 
-    Ties go to the forward direction, then the smallest shift (a pruned shift is strictly
-    worse than the minimum, so it never hides a tie).
+
+@njit(cache=True, nogil=True)
+def invariant_into(tx, ty, cx, cy, closed, out, work):
+    """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
+    work: `scratch` of this target and candidate size.
+
+    Each direction is rolled so that its first full DP (`cyclic_start`) is at the point
+    nearest the target's start (the likely best shift). Both first DPs run before either
+    recursion; the direction with the smaller first value finishes first, so that the other
+    one prunes against its best. Ties go to the forward direction, then the smallest shift
+    (a pruned shift is strictly worse than the minimum, so it never hides a tie).
     """
+    n = tx.shape[0]
     m = cx.shape[0]
     rcx = cx[::-1].copy()
     rcy = cy[::-1].copy()
@@ -188,20 +192,29 @@ def invariant_sq(tx, ty, cx, cy, closed, out):
         out[1] = 0.0
         out[2] = 0.0 if f <= r else 1.0
         return
-    vals = np.empty(m)
+    g = np.array([nearest_start(tx, ty, cx, cy), nearest_start(tx, ty, rcx, rcy)])
+    fx, fy = rolled(cx, cy, g[0])
+    rx, ry = rolled(rcx, rcy, g[1])
+    flo, fhi = path_store(n, m)
+    rlo, rhi = path_store(n, m)
+    v0 = np.array([cyclic_start(tx, ty, fx, fy, flo, fhi, work), cyclic_start(tx, ty, rx, ry, rlo, rhi, work)])
+    vals = np.empty((2, m))
     best = np.inf
-    rolled_values(tx, ty, cx, cy, vals, np.inf)
-    for k in range(m):
-        if vals[k] < best:
-            best = vals[k]
-            out[1] = k
-            out[2] = 0.0
-    rolled_values(tx, ty, rcx, rcy, vals, best)
-    for k in range(m):
-        if vals[k] < best:
-            best = vals[k]
-            out[1] = k
-            out[2] = 1.0
+    for d in (1, 0) if v0[1] < v0[0] else (0, 1):
+        if d == 1:
+            cyclic_finish(tx, ty, rx, ry, vals[1], v0[1], best, True, rlo, rhi, work)
+        else:
+            cyclic_finish(tx, ty, fx, fy, vals[0], v0[0], best, True, flo, fhi, work)
+        for k in range(m):
+            best = vals[d, k] if vals[d, k] < best else best
+    best = np.inf
+    for d in range(2):  # forward first, then by shift of the unrolled candidate
+        for k in range(m):
+            v = vals[d, (k - g[d]) % m]
+            if v < best:
+                best = v
+                out[1] = k
+                out[2] = float(d)
     out[0] = best
 
 
@@ -219,16 +232,26 @@ def bruteforce_values(tx, ty, cx, cy, vals):
 
 
 @njit(cache=True, nogil=True)
+def longest(offsets):
+    """The most rows of one candidate in a flat batch (0 for none)."""
+    m = 0
+    for c in range(offsets.shape[0] - 1):
+        m = max(m, offsets[c + 1] - offsets[c])
+    return m
+
+
+@njit(cache=True, nogil=True)
 def batch_values(tx, ty, fx, fy, offsets, invariant, closed, out):
     """out[c] = (plain or invariant) DTW of the target against flat candidate c, the rows
     offsets[c]:offsets[c+1] of (fx, fy); closed[c] per candidate (invariant only). Serial:
     `run_chunks` runs it on row ranges in threads."""
+    work = scratch(tx.shape[0], longest(offsets))
+    res = np.empty(3)
     for c in range(out.shape[0]):
         s = offsets[c]
         e = offsets[c + 1]
         if invariant:
-            res = np.empty(3)
-            invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
+            invariant_into(tx, ty, fx[s:e], fy[s:e], closed[c], res, scratch_for(work, tx.shape[0], e - s))
             out[c] = np.sqrt(res[0])
         else:
             out[c] = np.sqrt(dtw_sq(tx, ty, fx[s:e], fy[s:e]))
@@ -237,11 +260,12 @@ def batch_values(tx, ty, fx, fy, offsets, invariant, closed, out):
 @njit(cache=True, nogil=True)
 def align_values(tx, ty, fx, fy, offsets, closed, out):
     """out[c] = (invariant DTW, shift, 1.0 if reversed) of flat candidate c (`batch_values`'s rows)."""
+    work = scratch(tx.shape[0], longest(offsets))
+    res = np.empty(3)
     for c in range(out.shape[0]):
         s = offsets[c]
         e = offsets[c + 1]
-        res = np.empty(3)
-        invariant_sq(tx, ty, fx[s:e], fy[s:e], closed[c], res)
+        invariant_into(tx, ty, fx[s:e], fy[s:e], closed[c], res, scratch_for(work, tx.shape[0], e - s))
         out[c, 0] = np.sqrt(res[0])
         out[c, 1] = res[1]
         out[c, 2] = res[2]
