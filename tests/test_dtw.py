@@ -301,11 +301,13 @@ def test_band_sweeps_by_rows_and_diagonals_agree(n, m):
         B.backtrack(dbuf, dbase, n + 2, L, R, *paths[0])
         B.backtrack(rbuf, rbase, 1, L, R, *paths[1])
         np.testing.assert_array_equal(paths[0], paths[1])
-        a, b = s - 1, s + min(5, m)
+        a, b = s - 1, min(s + 5, m)  # the subtree a < k < b of shifts, b <= m
+        C = np.empty(2 * m + 1)
+        B.coverage(tx, ty, cx2, cy2, a, b, L, R, C)
         exact = None
         for bound in (np.inf, 0.5 * v_d, 2 * v_d):  # a finite bound may abandon: +inf
-            lb_d = B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, np.empty(3 * (n + 2)), bound)
-            lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, np.empty(2 * (2 * m + 1)), bound)
+            lb_d = B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, np.empty(3 * (n + 2)), bound)
+            lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, np.empty(2 * (2 * m + 1)), bound)
             exact = lb_d if exact is None else exact
             assert exact <= v_d and lb_d == lb_r == exact or (exact > bound and np.inf in (lb_d, lb_r))
 

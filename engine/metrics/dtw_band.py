@@ -5,8 +5,8 @@ candidate repeated twice along the columns), both nondecreasing. `band_dp` solve
 inside a band by anti-diagonals (vectorized along each diagonal; a fixed cost per diagonal)
 and `band_rows` by rows (no per-diagonal cost, but a serial dependency along each row: the
 cheaper one on narrow bands); both keep the whole band for `backtrack`. `relaxed_bound` and
-`relaxed_bound_rows` are the same two sweeps of the subtree lower bound (start and end free),
-keeping two or three lines only. The caller picks the sweep by the band's cell count; the
+`relaxed_bound_rows` are the same two sweeps of the subtree lower bound (start and end free,
+plus the `coverage` term), keeping two or three lines only. The caller picks the sweep by the band's cell count; the
 values are identical (every cell is min(three neighbours) + distance, whatever the order).
 """
 
@@ -17,7 +17,8 @@ from numba import njit, uint64
 
 ABANDON_EVERY = 8  # the DPs that may abandon test for it every this many rows / diagonals
 
-__all__ = ["ABANDON_EVERY", "backtrack", "band_dp", "band_rows", "min3", "relaxed_bound", "relaxed_bound_rows"]
+__all__ = ["ABANDON_EVERY", "backtrack", "band_dp", "band_rows", "coverage", "min3", "relaxed_bound",
+           "relaxed_bound_rows", "slack"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -153,16 +154,56 @@ def backtrack(buf, base, B, L, R, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
+def coverage(tx, ty, cx2, cy2, a, b, L, R, C):
+    """The coverage term of the relaxed bounds of the shifts a < k < b: C[x] for
+    a + m < x < b + m is the sum over the columns a + m < c < x of the band's cheapest cell
+    in column c (0 for a column outside the band). A path of the relaxed DP from column s to
+    column e misses (or adds) exactly the columns between e + 1 and s + m - 1, all inside
+    that window; only differences C[s + m] - C[e + 1] are used. C: (2m + 1,)."""
+    m = cx2.shape[0] // 2
+    w0 = a + m + 1
+    w1 = b + m - 2
+    inf = np.inf
+    for x in range(w0, w1 + 2):
+        C[x] = inf
+    for i in range(tx.shape[0]):
+        if R[i] < w0:
+            continue
+        x0 = tx[i]
+        y0 = ty[i]
+        for j in range(max(L[i], w0), min(R[i], w1) + 1):
+            ex = x0 - cx2[j]
+            ey = y0 - cy2[j]
+            d = ex * ex + ey * ey
+            C[j + 1] = d if d < C[j + 1] else C[j + 1]
+    C[w0] = 0.0
+    for x in range(w0, w1 + 1):
+        C[x + 1] = C[x] + (C[x + 1] if C[x + 1] < inf else 0.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def slack(total, v):
+    """A margin above the rounding error of a relaxed bound of value v whose coverage terms
+    sum to at most `total` (that error is about 1e-13 relative to total + v): subtracted, it
+    keeps the bound at most every shift's computed value."""
+    return 1e-10 * (total + abs(v))
+
+
+@njit(cache=True, nogil=True)
+def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound):
     """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
 
     The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
-    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
-    each shift's paths, with the same additions (rounding is monotone), so it is at most
-    every shift's computed value. Swept by anti-diagonals like `band_dp` (the inner loop
-    vectorizes; only three diagonals are kept). Every ABANDON_EVERY diagonals past the last
-    start cell and before the first end cell, it stops with +inf if two consecutive
-    diagonals (which every path crosses) exceed `bound` (costs never decrease along a path).
+    the end free in columns a + m .. b + m - 2 of row n - 1 (a superset of each shift's
+    paths), plus a coverage term: a path from column s to column e pays
+    C[s + m] - C[e + 1] (`coverage`), the band's cheapest cells of the columns it misses out
+    of the m that a shift's path covers (zero for a shift's own path: s = k, e = k + m - 1).
+    Without it the free ends let a path skip much of the candidate. The minimum is at most
+    every shift's value; the rounding of the extra terms is covered by `slack`. Swept by
+    anti-diagonals like `band_dp` (the inner loop vectorizes; three diagonals are kept).
+    Every ABANDON_EVERY diagonals past the last start cell and before the first end cell,
+    it stops with +inf if two consecutive diagonals (which every path crosses) exceed
+    `bound` + C[e + 1] for every end e (costs never decrease along a path).
     rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch.
     """
     n = tx.shape[0]
@@ -203,9 +244,11 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
         if ilo == 0 and k < b:  # a free start cell (0, k)
             ex = tx[0] - rx[W - 1 - k]
             ey = ty[0] - ry[W - 1 - k]
-            diag[b0 + one] = ex * ex + ey * ey
+            v = C[k + m] + (ex * ex + ey * ey)
+            w = diag[b0 + one]
+            diag[b0 + one] = v if v < w else w
         if ihi == n - 1 and k >= n - 1 + e_lo:  # a free end cell (n - 1, k - n + 1)
-            v = diag[c0 * st + uint64(n)]
+            v = diag[c0 * st + uint64(n)] - C[k - n + 2]
             lb = v if v < lb else lb
         elif k >= b and k < n - 1 + e_lo and (k - b) % ABANDON_EVERY == 0:
             low = inf
@@ -214,41 +257,39 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, bound):
                 w = diag[c1 * st + uint64(i + 1)]
                 v = v if v < w else w
                 low = v if v < low else low
-            if low > bound:
+            if low - C[e_hi + 1] - slack(C[b + m - 1], low) > bound:
                 return inf
         tmp = c2
         c2 = c1
         c1 = c0
         c0 = tmp
-    return lb
+    return lb - slack(C[b + m - 1], lb)
 
 
 @njit(cache=True, nogil=True)
-def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
-    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
-
-    The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
-    the end free in columns a + m .. b + m - 2 of row n - 1: the minimum over a superset of
-    each shift's paths, with the same additions in the same order (rounding is monotone), so
-    it is at most every shift's computed value. Stops with +inf as soon as a whole row
-    exceeds `bound` (costs never decrease along a path).
-    cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1),) scratch.
+def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound):
+    """`relaxed_bound` swept by rows (the same value); stops with +inf as soon as a whole row
+    exceeds `bound` + C[e + 1] for every end e. cx2, cy2: (2m,) doubled candidate; rows: flat
+    (2 * (2m + 1),) scratch.
     """
     n = tx.shape[0]
     W = cx2.shape[0]
     m = W // 2
     st = W + 1  # one row; column j of row r is slot r * st + j + 1
     inf = np.inf
+    cend = C[min(b + m - 2, R[n - 1]) + 1]  # the largest coverage credit of an end
     rows[L[0]] = inf
     low = inf
+    v = inf
     for j in range(L[0], R[0] + 1):
         ex = tx[0] - cx2[j]
         ey = ty[0] - cy2[j]
-        left = 0.0 if j < b else rows[j]
-        v = left + (ex * ex + ey * ey)
+        if j < b:  # a free start cell (0, j)
+            v = v if v < C[j + m] else C[j + m]
+        v = v + (ex * ex + ey * ey)
         rows[j + 1] = v
         low = v if v < low else low
-    if low > bound:
+    if low - cend - slack(C[b + m - 1], low) > bound:
         return inf
     for i in range(1, n):
         pb = ((i - 1) & 1) * st
@@ -271,11 +312,11 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, rows, bound):
             v = min3(rows[up + ut + uint64(1)], rows[up + ut], v) + (ex * ex + ey * ey)
             rows[cur + ut] = v
             low = v if v < low else low
-        if low > bound:
+        if low - cend - slack(C[b + m - 1], low) > bound:
             return inf
     o = ((n - 1) & 1) * st
     lb = inf
     for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
-        v = rows[o + j + 1]
+        v = rows[o + j + 1] - C[j + 1]
         lb = v if v < lb else lb
-    return lb
+    return lb - slack(C[b + m - 1], lb)

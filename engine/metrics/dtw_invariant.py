@@ -24,19 +24,25 @@ additions on tied paths (~1e-15 relative; in practice bit-identical).
 
 Speed-ups that keep it exact. (1) Only "pivot" shifts 0, 17, 34, ... go through the
 recursion (band DP + backtrack); the 16 shifts between two solved pivots share their band
-and run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a small
-subtree is solved, its relaxed bound (its band DP with the start and end free within the
-subtree's shifts: a superset of their paths, summed in the same order, so it bounds the
-floating-point values too) is compared with the best value found so far; a subtree whose
-bound is strictly larger is skipped. (3) The band DPs (`engine.metrics.dtw_band`) sweep a
-band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the paths of
-nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep pays a
-fixed cost on each of the n + m - 1 diagonals); both give the same values. The invariant
-caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that its shift
-0 starts at the candidate point nearest the target's start, runs `cyclic_start` of both
-directions first, then `cyclic_finish` of the direction with the smaller first value, then
-the other one with the first one's best as its bound. Memory: O(n (n + m)) for the invariant
-kernel, in one `scratch` per call (a batch shares one).
+and run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a
+subtree is solved, its relaxed bound (`engine.metrics.dtw_band.relaxed_bound`: its band DP
+with the start and end free within the subtree's shifts, a superset of their paths, plus the
+cheapest cost of covering the candidate columns that a path with free ends misses, which is
+zero for a shift's own path; less a margin for rounding) is compared with the best value
+found so far, and a subtree whose bound is strictly larger is skipped. Without the coverage
+term the free ends let a path skip much of the candidate and the bound of a wide subtree is
+weak (about half the best value); with it the bound of the whole cycle is within a few
+percent of the direction's minimum. Subtrees of at most _PRUNE_SPAN pivot gaps are tested,
+and every subtree when the bound comes from the other direction. (3) The band DPs
+(`engine.metrics.dtw_band`) sweep a band of fewer than _ROW_CELLS cells by rows and a wider
+one by anti-diagonals (the paths of nearby shifts mostly coincide, so most bands are a few
+cells wide; a diagonal sweep pays a fixed cost on each of the n + m - 1 diagonals); both
+give the same values. The invariant caller (`engine.metrics.dtw_kernels.invariant_into`)
+rolls each direction so that its shift 0 starts at the candidate point nearest the target's
+start, runs `cyclic_start` of both directions first, then `cyclic_finish` of the direction
+with the smaller first value, then the other one with the first one's best as its bound.
+Memory: O(n (n + m)) for the invariant kernel, in one `scratch` per call (a batch shares
+one).
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ from engine.metrics.dtw_band import (
     backtrack,
     band_dp,
     band_rows,
+    coverage,
     min3,
     relaxed_bound,
     relaxed_bound_rows,
@@ -174,17 +181,17 @@ def scratch(n, m):
     """The scratch arrays of `cyclic_start` / `cyclic_finish` for an (n,) target and (m,)
     candidate, allocated once by the caller (large blocks freed and allocated again can cost
     page faults): the diagonal-major band, the packed rows of a narrow band, the leaf rows,
-    the bound's diagonals, the band's row offsets."""
+    the bound's diagonals, the band's row offsets, the coverage sums."""
     return (np.empty((n + m) * (n + 2)), np.empty(_ROW_CELLS + 2 * m + n), np.empty(2 * (2 * m + 1) * _LANES),
-            np.empty(3 * (n + 2)), np.empty(n, dtype=np.int64))
+            np.empty(3 * (n + 2)), np.empty(n, dtype=np.int64), np.empty(2 * m + 1))
 
 
 @njit(cache=True, nogil=True)
 def scratch_for(work, n, m):
     """Views of a larger `scratch` sized exactly for an (n,) target and (m,) candidate."""
-    buf, rbuf, rows, diag, base = work
+    buf, rbuf, rows, diag, base, cov = work
     return (buf[:(n + m) * (n + 2)], rbuf[:_ROW_CELLS + 2 * m + n], rows[:2 * (2 * m + 1) * _LANES],
-            diag[:3 * (n + 2)], base[:n])
+            diag[:3 * (n + 2)], base[:n], cov[:2 * m + 1])
 
 
 @njit(cache=True, nogil=True)
@@ -232,7 +239,7 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
     G = _LANES + 1
     cx2, cy2, rx, ry = _doubled(cx, cy)
     n_piv = lo.shape[0] - 1
-    buf, rbuf, rows, diag, base = work
+    buf, rbuf, rows, diag, base, cov = work
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
     vals[0] = v0
@@ -257,11 +264,12 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
             L[i] = la if la > a + 1 else a + 1
             R[i] = rb if rb < b + m - 2 else b + m - 2
             cells += R[i] - L[i] + 1
-        if prune and ub - ua <= _PRUNE_SPAN:
+        if prune and (ub - ua <= _PRUNE_SPAN or bound < v0):  # any span against the other direction
+            coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
             if cells < _ROW_CELLS:
-                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, rows, best)
+                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
             else:
-                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, diag, best)
+                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
             if lb > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
