@@ -33,16 +33,16 @@ found so far, and a subtree whose bound is strictly larger is skipped. Without t
 term the free ends let a path skip much of the candidate and the bound of a wide subtree is
 weak (about half the best value); with it the bound of the whole cycle is within a few
 percent of the direction's minimum. Subtrees of at most _PRUNE_SPAN pivot gaps are tested,
-and every subtree when the bound comes from the other direction. (3) The band DPs
-(`engine.metrics.dtw_band`) sweep a band of fewer than _ROW_CELLS cells by rows and a wider
-one by anti-diagonals (the paths of nearby shifts mostly coincide, so most bands are a few
-cells wide; a diagonal sweep pays a fixed cost on each of the n + m - 1 diagonals); both
-give the same values. The invariant caller (`engine.metrics.dtw_kernels.invariant_into`)
-rolls each direction so that its shift 0 starts at the candidate point nearest the target's
-start, runs `cyclic_start` of both directions first, then `cyclic_finish` of the direction
-with the smaller first value, then the other one with the first one's best as its bound.
-Memory: O(n (n + m)) for the invariant kernel, in one `scratch` per call (a batch shares
-one).
+and every subtree, the whole cycle first, when the bound passed in (the other direction's
+best) is below the direction's first value. (3) The band DPs (`engine.metrics.dtw_band`)
+sweep a band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the
+paths of nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep
+pays a fixed cost on each of the n + m - 1 diagonals); both give the same values. The
+invariant caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that
+its shift 0 starts at the candidate point nearest the target's start, runs `cyclic_start` of
+both directions first, then `cyclic_finish` of the direction with the smaller first value,
+then the other one with the first one's best as its bound. Memory: O(n (n + m)) for the
+invariant kernel, in one `scratch` per call (a batch shares one).
 """
 
 from __future__ import annotations
