@@ -87,10 +87,15 @@ def is_closed(points) -> bool:
     if not length > 0:
         return False
     gap = math.hypot(*(p[-1] - p[0]))
+    if not gap <= CLOSED_GAP_MAX * length:
+        return False
+    if gap <= CLOSED_GAP_FRACTION * length:
+        return True
     moving = seg[seg > 0]
+    if gap <= CLOSED_GAP_SEGMENTS * max(moving[0], moving[-1]):  # h is at least that: no median needed
+        return True
     h = max(np.median(moving), moving[0], moving[-1])
-    return bool(gap <= CLOSED_GAP_MAX * length and
-                (gap <= CLOSED_GAP_SEGMENTS * h or gap <= CLOSED_GAP_FRACTION * length))
+    return bool(gap <= CLOSED_GAP_SEGMENTS * h)
 
 
 def bspline_knots(k: int = K_CTRL, closed: bool = False) -> np.ndarray:
