@@ -4,7 +4,7 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
 
 1. The warping path between the target and the current coupler path (`engine.dtw_path`; in
    invariant mode on the path reordered by the invariant DTW's shift and direction,
-   `engine.metrics.dtw.dtw_align`) fixes which pose k of the mechanism each target point i is matched
+   `engine.metrics.dtw.dtw_align_batch`) fixes which pose k of the mechanism each target point i is matched
    with.
 2. Residuals: the path's pairs (target_i - coupler_k) / rms_target, whose squares sum to DTW^2
    for that path; when w_s > 0 also the smoothness residuals (s_t - s_bar) / (s_bar sqrt(T-1))
@@ -34,8 +34,7 @@ from scipy.optimize import least_squares
 
 from engine.kinematics.mechanism import MechanismError, validate
 from engine.kinematics.simulation import simulate_batch
-from engine.metrics.dtw import dtw as dtw_value
-from engine.metrics.dtw import dtw_align
+from engine.metrics.dtw import dtw_align_batch, dtw_batch
 from engine.metrics.dtw_path import dtw_path, normalized_pair
 from engine.metrics.smoothness import smoothness
 from engine.options import MIN_POSES
@@ -145,7 +144,9 @@ def _evaluate(cfg: _Settings, joints: np.ndarray) -> _State | None:
         sm = smoothness(traj, cfg.alpha)
     except ValueError:
         return None
-    d = dtw_value(cfg.target, traj, invariant=cfg.invariant, closed=bool(b.closed[0]))
+    # the batch calls (one candidate) give `dtw` / `dtw_align`'s values bit for bit, through
+    # the kernels a pool's scoring compiled (no other entry point to compile on a first run)
+    d = float(dtw_batch(cfg.target, [traj], invariant=cfg.invariant, closed=np.array([bool(b.closed[0])]))[0])
     score = (cfg.w_c * (d - cfg.dtw_lo) / cfg.dtw_span
              + cfg.w_s * (sm.loss - cfg.loss_lo) / cfg.loss_span)
     step = np.hypot(*np.diff(traj, axis=0).T).max()
@@ -157,8 +158,8 @@ def _correspondences(cfg: _Settings, state: _State) -> tuple[np.ndarray, np.ndar
     """(target indices (L,), pose indices (L,)) of the current DTW path (module doc, step 1)."""
     order = np.arange(state.trajectory.shape[0])
     if cfg.invariant:
-        _, shift, rev = dtw_align(cfg.target, state.trajectory, closed=state.closed)
-        order = np.roll(order[::-1] if rev else order, -shift)
+        _, shifts, revs = dtw_align_batch(cfg.target, [state.trajectory], closed=np.array([state.closed]))
+        order = np.roll(order[::-1] if revs[0] else order, -int(shifts[0]))
     _, path = dtw_path(cfg.target, state.trajectory[order])
     return path[:, 0], order[path[:, 1]]
 
