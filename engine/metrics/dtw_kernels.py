@@ -170,10 +170,11 @@ def invariant_sq(tx, ty, cx, cy, closed, out):
     invariant_into(tx, ty, cx, cy, closed, out, scratch(tx.shape[0], cx.shape[0]))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def invariant_into(tx, ty, cx, cy, closed, out, work):
     """Squared invariant DTW; out[0] = value, out[1] = shift, out[2] = 1.0 if reversed.
-    work: `scratch` of this target and candidate size.
+    work: `scratch` of this target and candidate size. Inlined into its callers (numba IR),
+    so a first run compiles it once inside `align_values`, not once more on its own.
 
     Each direction is rolled so that its first full DP (`cyclic_start`) is at the point
     nearest the target's start (the likely best shift). Both first DPs run before either
