@@ -84,7 +84,9 @@ async def _measure(size, presses: int, generator: str, profile: cProfile.Profile
         await _idle(app, pilot)
         while "first_screen" not in app.timings:
             await pilot.pause(0.01)
-        out = {"first_screen": app.timings["first_screen"], "n": len(app.pool), "age": _process_age()}
+        shown = app._t_created + app.timings["first_screen"]  # perf_counter time of the first screen
+        out = {"first_screen": app.timings["first_screen"], "n": len(app.pool),
+               "age": _process_age() - (time.perf_counter() - shown)}
         out["first"], _ = await _redraws(app, pilot, ("3", "1"))
         await pilot.press("2")
         await pilot.pause()
