@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import importlib
 
+from engine.runtime import use_source_keyed_cache
+
+use_source_keyed_cache()  # numba's cache, keyed by the engine's sources (engine.runtime)
+
 _EXPORTS = {
     "engine.kinematics.topologies": ("TYPES", "get_topology"),
     "engine.kinematics.mechanism": ("Mechanism", "MechanismError", "format_dsl", "parse_dsl"),

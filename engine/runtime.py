@@ -1,12 +1,54 @@
-"""Thread settings for small numerical problems on a shared machine, and thread-chunked runs of
-serial kernels (the bottom layer)."""
+"""Thread settings for small numerical problems on a shared machine, thread-chunked runs of
+serial kernels, and where numba caches the compiled kernels (the bottom layer)."""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import os
+import sys
 from functools import lru_cache
+from pathlib import Path
 
-__all__ = ["chunk_bounds", "one_blas_thread", "run_chunks"]
+__all__ = ["chunk_bounds", "one_blas_thread", "run_chunks", "source_digest", "use_source_keyed_cache"]
+
+ENGINE_ROOT = Path(__file__).resolve().parent
+
+
+def source_digest(root: Path = ENGINE_ROOT) -> str:
+    """16 hex digits of sha256 over every .py file under `root` (relative path and bytes)."""
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def use_source_keyed_cache() -> str | None:
+    """Point numba's kernel cache at a folder named by the engine sources' digest, unless
+    NUMBA_CACHE_DIR is set: ``$SMOOTHSYNTH_CACHE`` (else ``~/.cache/smoothsynth``)
+    ``/numba/<source_digest()>``. Returns the folder, or None (left to numba's default).
+
+    numba's ``cache=True`` recompiles a kernel when its own file changes, but not when a kernel
+    it calls or a constant it reads, in another file, changes: after an update the cache could
+    serve stale machine code. Keyed by every engine source, any change compiles everything
+    once (a first run's cost) and never runs stale code. Called by ``import engine`` (before
+    any kernel module is imported); child processes inherit the variable.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    base = Path(os.environ.get("SMOOTHSYNTH_CACHE") or Path.home() / ".cache" / "smoothsynth")
+    folder = base / "numba" / source_digest()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # not writable: numba's own default (__pycache__ or its user folder)
+        return None
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    numba = sys.modules.get("numba")
+    if numba is not None:  # imported already: its config read the environment before
+        numba.config.CACHE_DIR = str(folder)
+    return str(folder)
 
 
 @lru_cache(maxsize=1)

@@ -117,3 +117,38 @@ def test_warm_up_helper_reports_dtw_then_close_stops_it(monkeypatch):
     assert helper.stdout.readline().strip() == DTW_READY
     stages.close()
     assert stages.helper is None and helper.poll() is not None
+
+
+def test_numba_cache_is_keyed_by_the_engine_sources(tmp_path):
+    """`import engine` with NUMBA_CACHE_DIR unset points numba at
+    $SMOOTHSYNTH_CACHE/numba/<digest of the engine's sources>, and the kernels cache there;
+    a NUMBA_CACHE_DIR the user set is left alone."""
+    import os
+    import subprocess
+    import sys
+
+    from engine.runtime import source_digest
+
+    code = ("import os, engine\nfrom engine.metrics.dtw_kernels import dtw_sq\n"
+            "print(os.environ['NUMBA_CACHE_DIR']); print(dtw_sq._cache._cache_path)")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    for user_dir in (None, str(tmp_path / "mine")):
+        run_env = {**env, "SMOOTHSYNTH_CACHE": str(tmp_path)}
+        if user_dir is not None:
+            run_env["NUMBA_CACHE_DIR"] = user_dir
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=run_env,
+                             cwd=Path(__file__).resolve().parents[1], check=True).stdout.split()
+        want = user_dir or str(tmp_path / "numba" / source_digest())
+        assert out[0] == want and out[1].startswith(want)
+
+
+def test_source_digest_changes_with_any_source(tmp_path):
+    (tmp_path / "a.py").write_text("X = 1\n")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "b.py").write_text("Y = 2\n")
+    from engine.runtime import source_digest
+
+    first = source_digest(tmp_path)
+    assert source_digest(tmp_path) == first and len(first) == 16
+    (tmp_path / "sub" / "b.py").write_text("Y = 3\n")
+    assert source_digest(tmp_path) != first
