@@ -364,16 +364,13 @@ def _checked_and_warm(args):
 
     from engine.synthesis.warmup import WarmUp
 
-    with Console(stderr=True).status("loading the model") as status:
-        warm = WarmUp(lambda phase: status.update(f"{phase} (first run only)"))
-        try:
-            checked = _check_select(args)
-            if not isinstance(checked, str):
-                status.update("loading the compiled kernels")
-                warm.pool()
-                warm.fidelity()
-        finally:
-            warm.close()
+    with Console(stderr=True).status("loading the model") as status, \
+            WarmUp(lambda phase: status.update(f"{phase} (first run only)")) as warm:
+        checked = _check_select(args)
+        if not isinstance(checked, str):
+            status.update("loading the compiled kernels")
+            warm.pool()
+            warm.fidelity()
     return checked
 
 

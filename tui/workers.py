@@ -12,6 +12,7 @@ escape, or superseded by another run). Worker errors become notifications.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -97,21 +98,15 @@ class EngineRuns:
         if not getattr(self, "kernels_ready", False):  # the first run compiles or loads them;
             # on a cold cache a second process starts compiling DTW while the model loads
             warm = engine.WarmUp(lambda phase: self.post_message(RunProgress(run_id, f"{phase} (first run only)")))
-        try:
+        with warm if warm is not None else contextlib.nullcontext():
             gen = self._resolve(run_id, spec, worker)
             if warm is not None and not worker.is_cancelled:
                 warm.pool()
-        except BaseException:
-            if warm is not None:
-                warm.close()
-            raise
-        if worker.is_cancelled:
-            if warm is not None:
-                warm.close()
-            return
-        staged = spec is HYBRID and not isinstance(gen, list)
-        run = (run_id, t0, settings, worker)
-        pools = self._pools(run, points, gen, w_c, alpha, staged, warm)
+            if worker.is_cancelled:
+                return
+            staged = spec is HYBRID and not isinstance(gen, list)
+            run = (run_id, t0, settings, worker)
+            pools = self._pools(run, points, gen, w_c, alpha, staged, warm)
         if pools is None:
             return
         wait = "the model's candidates; waiting for the retrieval database" if staged else ""
@@ -139,17 +134,15 @@ class EngineRuns:
                                 progress=lambda phase: self.post_message(RunProgress(run_id, phase, background)))
         if worker.is_cancelled:
             return None
-        if warm is not None and not warm.cold:
-            warm.fidelity()  # loaded from the cache: milliseconds
+        if warm is not None:
+            if warm.cold:  # seconds to compile: the raw pool goes on screen meanwhile
+                self.post_message(PoolReady(run_id, {"raw": raw}, settings, time.perf_counter() - t0,
+                                            partial="aligning (first run: compiling the alignment)"))
+                warm.progress = lambda phase: self.post_message(
+                    RunProgress(run_id, f"aligning: {phase} (first run only)", True))
+                background = True
+            warm.fidelity()  # on a warm cache: loaded, milliseconds
             self.kernels_ready = True
-        elif warm is not None:
-            self.post_message(PoolReady(run_id, {"raw": raw}, settings, time.perf_counter() - t0,
-                                        partial="aligning (first run: compiling the alignment)"))
-            warm.progress = lambda phase: self.post_message(
-                RunProgress(run_id, f"aligning: {phase} (first run only)", True))
-            warm.fidelity()
-            self.kernels_ready = True
-            background = True
             if worker.is_cancelled:
                 return None
         self.post_message(RunProgress(run_id, "aligning", background))

@@ -67,9 +67,8 @@ def compile_scoring() -> None:
     from engine.synthesis.alignment import align_batch
     from engine.synthesis.pool import read_only
 
-    angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
-    target = read_only(np.stack([np.cos(angle), np.sin(angle)], axis=1))
-    traj = read_only(np.stack([1.2 * np.cos(angle[::3]), 0.8 * np.sin(angle[::3])], axis=1) + 0.1)
+    target = read_only(_circle())
+    traj = read_only(_circle()[::3] * np.array([1.2, 0.8]) + 0.1)
     joints = np.array([[0.0, 0.0], [0.3, 0.0], [1.0, 0.9], [1.2, 0.0], [0.6, 1.4]])
     dtw_batch(target, [traj], invariant=True, closed=np.array([True]))
     print(DTW_READY, flush=True)
@@ -86,7 +85,8 @@ class WarmUp:
     the alignment while this one compiles the simulator; `pool()` waits for its DTW only.
     progress, processes: as `warm_up`'s. Each stage returns {phase name: seconds}. `cold`:
     the simulator was not in the cache (a first run on this machine: the stages compile). The
-    second process starts at construction, so a caller can load its model meanwhile.
+    second process starts at construction, so a caller can load its model meanwhile; used as
+    a context manager, it is stopped on the way out if the stages did not end it.
     """
 
     def __init__(self, progress: Callable[[str], None] | None = None, *, processes: int = 2):
@@ -98,19 +98,29 @@ class WarmUp:
 
     def close(self) -> None:
         """Stop the second process if it still runs (a caller that gives up before the stages)."""
-        if self.helper is not None:
+        self._release(kill=True)
+
+    def __enter__(self) -> WarmUp:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _release(self, kill: bool) -> None:
+        """Wait for the second process to end (or stop it) and let it go."""
+        if self.helper is None:
+            return
+        if kill:
             self.helper.kill()
-            self.helper.wait()
-            self.helper.stdout.close()
-            self.helper = None
+        self.helper.wait()
+        self.helper.stdout.close()
+        self.helper = None
 
     def _say(self, marks: list, report: tuple[str, ...], phase: str) -> None:
         if phase == "scoring" and self.helper is not None:
             self.helper.stdout.readline()  # DTW_READY (or "" if it ended): DTW is in the cache
-        if phase == "aligning" and self.helper is not None:
-            self.helper.wait()  # the alignment's kernels are in the cache too
-            self.helper.stdout.close()
-            self.helper = None
+        if phase == "aligning":
+            self._release(kill=False)  # the alignment's kernels are in the cache too
         if phase in PHASES:
             marks.append((phase, time.perf_counter()))
             if self.progress is not None and phase in report:
@@ -120,9 +130,7 @@ class WarmUp:
         from engine.synthesis.pipeline import synthesize
 
         marks: list[tuple[str, float]] = []
-        angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
-        circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-        synthesize(circle, strategy="affine", generator=WarmUpGenerator(), steps=STEPS,
+        synthesize(_circle(), strategy="affine", generator=WarmUpGenerator(), steps=STEPS,
                    progress=lambda phase: self._say(marks, report, phase), **kw)
         end = time.perf_counter()
         return {PHASES[name]: (marks[k + 1][1] if k + 1 < len(marks) else end) - t
@@ -150,6 +158,12 @@ def warm_up(progress: Callable[[str], None] | None = None, *, processes: int = 2
     """
     stages = WarmUp(progress, processes=processes)
     return {**stages.pool(), **stages.fidelity()}
+
+
+def _circle(n: int = 64) -> np.ndarray:
+    """(n, 2) points of the unit circle: the warm-up's tiny target."""
+    angle = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
 def _start_helper():
