@@ -210,14 +210,21 @@ def dtw_batch(
     out = np.empty(n_c)
     if n_c == 0:
         return out
-    if not invariant:
-        run_chunks(lambda lo, hi: batch_values(tx, ty, fx, fy, offsets[lo:hi + 1], out[lo:hi]), n_c)
-        return out
+    if invariant:
+        return _align_rows(tx, ty, fx, fy, flat, offsets, closed)[:, 0].copy()
+    run_chunks(lambda lo, hi: batch_values(tx, ty, fx, fy, offsets[lo:hi + 1], out[lo:hi]), n_c)
+    return out
+
+
+def _align_rows(tx, ty, fx, fy, flat, offsets, closed) -> np.ndarray:
+    """(N, 3) (invariant DTW, shift, 1.0 if reversed) of the packed, normalized candidates, in
+    threads (`align_values`); closed as in `dtw_batch`."""
+    n_c = offsets.shape[0] - 1
     flags = _closed_flags(closed, flat, offsets)
     rows = np.empty((n_c, 3))
     run_chunks(lambda lo, hi: align_values(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
                                            rows[lo:hi]), n_c)
-    return rows[:, 0].copy()
+    return rows
 
 
 def _closed_flags(closed, flat, offsets) -> np.ndarray:
@@ -249,9 +256,5 @@ def dtw_align_batch(target, candidates, closed=None) -> tuple[np.ndarray, np.nda
     n_c = offsets.shape[0] - 1
     status, tx, ty, fx, fy = prepare(t, flat)
     _raise_status(status, "candidates")
-    out = np.empty((n_c, 3))
-    if n_c:
-        flags = _closed_flags(closed, flat, offsets)
-        run_chunks(lambda lo, hi: align_values(tx, ty, fx, fy, offsets[lo:hi + 1], flags[lo:hi],
-                                               out[lo:hi]), n_c)
+    out = _align_rows(tx, ty, fx, fy, flat, offsets, closed) if n_c else np.empty((0, 3))
     return out[:, 0].copy(), out[:, 1].astype(np.int64), out[:, 2] > 0.5

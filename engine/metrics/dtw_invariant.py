@@ -176,22 +176,29 @@ def path_store(n, m):
     return np.empty((n_piv + 1, n), dtype=np.int64), np.empty((n_piv + 1, n), dtype=np.int64)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _scratch_sizes(n, m):
+    """Lengths of `scratch`'s arrays for an (n,) target and (m,) candidate."""
+    return ((n + m) * (n + 2), _ROW_CELLS + 2 * m + n, 2 * (2 * m + 1) * _LANES, 3 * (n + 2), n, 2 * m + 1)
+
+
 @njit(cache=True, nogil=True)
 def scratch(n, m):
     """The scratch arrays of `cyclic_start` / `cyclic_finish` for an (n,) target and (m,)
     candidate, allocated once by the caller (large blocks freed and allocated again can cost
     page faults): the diagonal-major band, the packed rows of a narrow band, the leaf rows,
     the bound's diagonals, the band's row offsets, the coverage sums."""
-    return (np.empty((n + m) * (n + 2)), np.empty(_ROW_CELLS + 2 * m + n), np.empty(2 * (2 * m + 1) * _LANES),
-            np.empty(3 * (n + 2)), np.empty(n, dtype=np.int64), np.empty(2 * m + 1))
+    s = _scratch_sizes(n, m)
+    return (np.empty(s[0]), np.empty(s[1]), np.empty(s[2]), np.empty(s[3]), np.empty(s[4], dtype=np.int64),
+            np.empty(s[5]))
 
 
 @njit(cache=True, nogil=True)
 def scratch_for(work, n, m):
     """Views of a larger `scratch` sized exactly for an (n,) target and (m,) candidate."""
     buf, rbuf, rows, diag, base, cov = work
-    return (buf[:(n + m) * (n + 2)], rbuf[:_ROW_CELLS + 2 * m + n], rows[:2 * (2 * m + 1) * _LANES],
-            diag[:3 * (n + 2)], base[:n], cov[:2 * m + 1])
+    s = _scratch_sizes(n, m)
+    return buf[:s[0]], rbuf[:s[1]], rows[:s[2]], diag[:s[3]], base[:s[4]], cov[:s[5]]
 
 
 @njit(cache=True, nogil=True)

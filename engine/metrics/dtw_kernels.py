@@ -222,13 +222,8 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
 @njit(cache=True, nogil=True)
 def bruteforce_values(tx, ty, cx, cy, vals):
     """vals[k] = squared plain DTW against the candidate rolled by -k (one plain DP each)."""
-    m = cx.shape[0]
-    sx = np.empty(m)
-    sy = np.empty(m)
-    for k in range(m):
-        for j in range(m):
-            sx[j] = cx[(j + k) % m]
-            sy[j] = cy[(j + k) % m]
+    for k in range(cx.shape[0]):
+        sx, sy = rolled(cx, cy, k)
         vals[k] = dtw_sq(tx, ty, sx, sy)
 
 
