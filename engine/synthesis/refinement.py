@@ -108,7 +108,8 @@ class _Settings:
 
 @dataclass(frozen=True, eq=False)
 class _State:
-    """One refinement iterate: joints, its simulated path and objectives, and its largest path step."""
+    """One refinement iterate: joints, its simulated path and objectives, its largest path
+    step, and the pose order its DTW was found on."""
 
     joints: np.ndarray
     trajectory: np.ndarray
@@ -120,6 +121,7 @@ class _State:
     l_smooth: float
     score: float
     max_step: float
+    order: np.ndarray  # (T,) pose order of the DTW's warping path (`_dtw_and_order`)
 
 
 def _span(rng, name) -> tuple[float, float]:
@@ -144,24 +146,30 @@ def _evaluate(cfg: _Settings, joints: np.ndarray) -> _State | None:
         sm = smoothness(traj, cfg.alpha)
     except ValueError:
         return None
-    # the batch calls (one candidate) give `dtw` / `dtw_align`'s values bit for bit, through
-    # the kernels a pool's scoring compiled (no other entry point to compile on a first run)
-    d = float(dtw_batch(cfg.target, [traj], invariant=cfg.invariant, closed=np.array([bool(b.closed[0])]))[0])
+    d, order = _dtw_and_order(cfg, traj, bool(b.closed[0]))
     score = (cfg.w_c * (d - cfg.dtw_lo) / cfg.dtw_span
              + cfg.w_s * (sm.loss - cfg.loss_lo) / cfg.loss_span)
     step = np.hypot(*np.diff(traj, axis=0).T).max()
     return _State(joints.copy(), traj.copy(), bool(b.closed[0]), int(b.n_backward[0]), d,
-                  sm.cv_s, sm.j_hat, sm.loss, float(score), float(step))
+                  sm.cv_s, sm.j_hat, sm.loss, float(score), float(step), order)
+
+
+def _dtw_and_order(cfg: _Settings, traj: np.ndarray, closed: bool) -> tuple[float, np.ndarray]:
+    """(DTW of the (T, 2) path in the mode asked for, (T,) pose order its warping path is
+    taken on: the invariant DTW's start shift and direction, else the poses' own). The
+    batch calls of one candidate give `dtw` / `dtw_align`'s values bit for bit, through the
+    kernels a pool's scoring compiled (no other entry point to compile on a first run)."""
+    order = np.arange(traj.shape[0])
+    if not cfg.invariant:
+        return float(dtw_batch(cfg.target, [traj])[0]), order
+    d, shifts, revs = dtw_align_batch(cfg.target, [traj], closed=np.array([closed]))
+    return float(d[0]), np.roll(order[::-1] if revs[0] else order, -int(shifts[0]))
 
 
 def _correspondences(cfg: _Settings, state: _State) -> tuple[np.ndarray, np.ndarray]:
     """(target indices (L,), pose indices (L,)) of the current DTW path (module doc, step 1)."""
-    order = np.arange(state.trajectory.shape[0])
-    if cfg.invariant:
-        _, shifts, revs = dtw_align_batch(cfg.target, [state.trajectory], closed=np.array([state.closed]))
-        order = np.roll(order[::-1] if revs[0] else order, -int(shifts[0]))
-    _, path = dtw_path(cfg.target, state.trajectory[order])
-    return path[:, 0], order[path[:, 1]]
+    _, path = dtw_path(cfg.target, state.trajectory[state.order])
+    return path[:, 0], state.order[path[:, 1]]
 
 
 def _block_weights(cfg: _Settings, state: _State) -> tuple[float, float, float]:
