@@ -28,6 +28,36 @@ def min3(a, b, c):
     return v if v < c else c
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _diagonal_rows(L, R, k, ilo, ihi):
+    """(ilo, ihi): the first and last target rows of the band on anti-diagonal i + j = k,
+    advanced from the previous diagonal's (both only grow)."""
+    n = L.shape[0]
+    while R[ilo] + ilo < k:
+        ilo += 1
+    while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
+        ihi += 1
+    return ilo, ihi
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _diagonal_step(tx, ty, rx, ry, buf, b0, b1, b2, k, ilo, ihi):
+    """The band cells ilo..ihi of anti-diagonal i + j = k: D = min(three neighbours) +
+    distance into slots b0 + 1 .., the slots either side +inf. b0, b1, b2 (uint64): the slot
+    of cell ilo - 1 on this diagonal and the two before; rx, ry: the reversed doubled
+    candidate (column k - i is contiguous in i)."""
+    one = uint64(1)
+    p0 = uint64(rx.shape[0] - 1 - k + ilo)
+    t0 = uint64(ilo)
+    for t in range(ihi - ilo + 1):
+        ut = uint64(t)
+        ex = tx[t0 + ut] - rx[p0 + ut]
+        ey = ty[t0 + ut] - ry[p0 + ut]
+        buf[b0 + ut + one] = min3(buf[b1 + ut], buf[b1 + ut + one], buf[b2 + ut]) + (ex * ex + ey * ey)
+    buf[b0] = np.inf
+    buf[b0 + uint64(ihi - ilo + 2)] = np.inf
+
+
 @njit(cache=True, nogil=True)
 def band_dp(tx, ty, rx, ry, s, L, R, buf, base):
     """Squared DTW of shift `s` on the doubled grid restricted to columns [L[i], R[i]].
@@ -59,27 +89,9 @@ def band_dp(tx, ty, rx, ry, s, L, R, buf, base):
     ihi = 0
     for q in range(1, nd):
         k = s + q
-        while R[ilo] + ilo < k:
-            ilo += 1
-        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
-            ihi += 1
+        ilo, ihi = _diagonal_rows(L, R, k, ilo, ihi)
         b0 = uint64(q + 1) * st + uint64(ilo)  # slot of cell ilo - 1 on diagonal q
-        b1 = b0 - st
-        b2 = b1 - st
-        p0 = uint64(W - 1 - k + ilo)
-        t0 = uint64(ilo)
-        for t in range(ihi - ilo + 1):
-            ut = uint64(t)
-            ex = tx[t0 + ut] - rx[p0 + ut]
-            ey = ty[t0 + ut] - ry[p0 + ut]
-            a = buf[b1 + ut]  # (i-1, j)
-            b = buf[b1 + ut + one]  # (i, j-1)
-            c = buf[b2 + ut]  # (i-1, j-1)
-            v = a if a < b else b
-            v = v if v < c else c
-            buf[b0 + ut + one] = v + (ex * ex + ey * ey)
-        buf[b0] = inf
-        buf[b0 + uint64(ihi - ilo + 2)] = inf
+        _diagonal_step(tx, ty, rx, ry, buf, b0, b0 - st, b0 - st - st, k, ilo, ihi)
     return buf[uint64(nd) * st + uint64(n)]
 
 
@@ -223,24 +235,9 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound):
     c1 = uint64(1)
     c2 = uint64(2)
     for k in range(L[0], n + e_hi):
-        while R[ilo] + ilo < k:
-            ilo += 1
-        while ihi + 1 < n and L[ihi + 1] + ihi + 1 <= k:
-            ihi += 1
+        ilo, ihi = _diagonal_rows(L, R, k, ilo, ihi)
         b0 = c0 * st + uint64(ilo)  # slot of cell ilo - 1 on this diagonal
-        b1 = c1 * st + uint64(ilo)
-        b2 = c2 * st + uint64(ilo)
-        p0 = uint64(W - 1 - k + ilo)
-        t0 = uint64(ilo)
-        for t in range(ihi - ilo + 1):
-            ut = uint64(t)
-            ex = tx[t0 + ut] - rx[p0 + ut]
-            ey = ty[t0 + ut] - ry[p0 + ut]
-            diag[b0 + ut + one] = min3(diag[b1 + ut], diag[b1 + ut + one], diag[b2 + ut]) + (
-                ex * ex + ey * ey
-            )
-        diag[b0] = inf
-        diag[b0 + uint64(ihi - ilo + 2)] = inf
+        _diagonal_step(tx, ty, rx, ry, diag, b0, c1 * st + uint64(ilo), c2 * st + uint64(ilo), k, ilo, ihi)
         if ilo == 0 and k < b:  # a free start cell (0, k)
             ex = tx[0] - rx[W - 1 - k]
             ey = ty[0] - ry[W - 1 - k]
