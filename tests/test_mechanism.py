@@ -13,6 +13,7 @@ from engine.kinematics.mechanism import (
     DSL_BINS,
     Mechanism,
     MechanismError,
+    coincidence_pairs,
     dequantize,
     dsl_frame,
     format_dsl,
@@ -99,18 +100,13 @@ def _rule_brute_force(mech_type, joints):
 
 
 def _message_pair_by_pair(mech_type, joints):
-    """validate's message as its per-pair loop wrote it before it was vectorized ('' if valid)."""
-    topo = get_topology(mech_type)
+    """validate's message as its per-pair loop wrote it before it was vectorized ('' if valid):
+    the first coinciding pair in `coincidence_pairs` order (whose set the brute-force rule
+    above checks)."""
     if not np.all(np.isfinite(joints)):
         return f"{mech_type}: joint {int(np.argwhere(~np.isfinite(joints))[0, 0])} is not finite"
     tol = 1e-9 * max(1.0, float(np.max(np.abs(joints))))
-    pairs = [(0, 2)]
-    for link in topo.links:
-        given = [j for j in link if j < topo.n_joints]
-        pairs += [(a, b) for i, a in enumerate(given) for b in given[i + 1:]]
-    if topo.kind != "revolute":
-        pairs.append((2, 3))
-    for a, b in pairs:
+    for a, b in coincidence_pairs(mech_type):
         if np.hypot(*(joints[a] - joints[b])) <= tol:
             return f"{mech_type}: joints {a} and {b} coincide (zero-length link)"
     return ""

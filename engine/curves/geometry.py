@@ -100,7 +100,7 @@ def is_closed(points) -> bool:
 
 def is_closed_batch(curves) -> np.ndarray:
     """curves: (N, m, 2) finite points -> (N,) bool, `is_closed` of each curve (the same rule
-    and the same floating-point operations, vectorized over the curves)."""
+    and answers, vectorized over the curves; the median is computed for every curve)."""
     p = np.asarray(curves, dtype=np.float64)
     if p.ndim != 3 or p.shape[2] != 2:
         raise ValueError(f"curves must have shape (N, m, 2), got {p.shape}")
@@ -122,6 +122,7 @@ def is_closed_batch(curves) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         return ((length > 0) & (gap <= CLOSED_GAP_MAX * length)
                 & ((gap <= CLOSED_GAP_SEGMENTS * h) | (gap <= CLOSED_GAP_FRACTION * length)))
+
 
 def bspline_knots(k: int = K_CTRL, closed: bool = False) -> np.ndarray:
     """-> knot vector of the cubic B-spline with k control points, float64, parameter units.
