@@ -10,9 +10,16 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["chunk_bounds", "one_blas_thread", "run_chunks", "source_digest", "use_source_keyed_cache"]
+__all__ = ["cache_root", "chunk_bounds", "one_blas_thread", "run_chunks", "source_digest",
+           "use_source_keyed_cache"]
 
 ENGINE_ROOT = Path(__file__).resolve().parent
+
+
+def cache_root() -> Path:
+    """smoothsynth's per-user cache folder: ``$SMOOTHSYNTH_CACHE``, else ``~/.cache/smoothsynth``
+    (the retrieval database, numba's compiled kernels)."""
+    return Path(os.environ.get("SMOOTHSYNTH_CACHE") or Path.home() / ".cache" / "smoothsynth").expanduser()
 
 
 def source_digest(root: Path = ENGINE_ROOT) -> str:
@@ -27,8 +34,8 @@ def source_digest(root: Path = ENGINE_ROOT) -> str:
 
 def use_source_keyed_cache() -> str | None:
     """Point numba's kernel cache at a folder named by the engine sources' digest, unless
-    NUMBA_CACHE_DIR is set: ``$SMOOTHSYNTH_CACHE`` (else ``~/.cache/smoothsynth``)
-    ``/numba/<source_digest()>``. Returns the folder, or None (left to numba's default).
+    NUMBA_CACHE_DIR is set: ``cache_root() / "numba" / source_digest()``. Returns the folder,
+    or None (left to numba's default).
 
     numba's ``cache=True`` recompiles a kernel when its own file changes, but not when a kernel
     it calls or a constant it reads, in another file, changes: after an update the cache could
@@ -38,8 +45,7 @@ def use_source_keyed_cache() -> str | None:
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
-    base = Path(os.environ.get("SMOOTHSYNTH_CACHE") or Path.home() / ".cache" / "smoothsynth")
-    folder = base / "numba" / source_digest()
+    folder = cache_root() / "numba" / source_digest()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:  # not writable: numba's own default (__pycache__ or its user folder)

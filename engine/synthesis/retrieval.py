@@ -68,6 +68,7 @@ import numpy as np
 
 from engine.atomic import atomic_open
 from engine.model import tokens
+from engine.runtime import cache_root
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
@@ -130,9 +131,8 @@ def _check_n(n) -> int:
 
 def cache_path(n: int = DEFAULT_N, cache_dir: str | os.PathLike | None = None) -> Path:
     """Where the database of n entries is cached (module doc)."""
-    if cache_dir is None:
-        cache_dir = os.environ.get("SMOOTHSYNTH_CACHE") or Path.home() / ".cache" / "smoothsynth"
-    return Path(cache_dir).expanduser() / f"retrieval-v{VERSION}-{_check_n(n)}.npz"
+    folder = cache_root() if cache_dir is None else Path(cache_dir).expanduser()
+    return folder / f"retrieval-v{VERSION}-{_check_n(n)}.npz"
 
 
 def _crc(arrays: dict[str, np.ndarray]) -> dict[str, int]:
