@@ -130,3 +130,33 @@ def test_tune_scores_settings_on_the_tuning_split(gen):
     for r in rec["results"]:
         assert set(r["median"]) == {"best56", "curve", "curve_l", "balanced_dtw", "balanced_l"}
         assert r["median"]["best56"] >= 0
+
+
+def test_refinement_settings_are_the_tuning_records_choice():
+    """SCREEN, MAX_ROUNDS, MAX_NFEV and FREE_ENDS are what engine.evaluation.tune_refine chose
+    on the tuning split: the lowest median curve-pick DTW within the cost budget."""
+    import json
+
+    from engine.evaluation.tune_refine import BUDGET_S, KEYS, OUT
+    from engine.synthesis import fidelity, refinement
+
+    rec = json.loads(OUT.read_text())
+    assert rec["split"] == "tune" and rec["n_curves"] >= 48 and rec["k"] == fidelity.DEFAULT_REFINE
+    assert rec["best"] == {"screen": fidelity.SCREEN, "max_rounds": refinement.MAX_ROUNDS,
+                           "max_nfev": refinement.MAX_NFEV, "free_ends": refinement.FREE_ENDS}
+    ok = [r for r in rec["results"] if r["median"]["seconds"] <= BUDGET_S]
+    best = min(ok, key=lambda r: r["median"]["curve"])
+    assert {key: best[key] for key in KEYS} == rec["best"]
+
+
+def test_tune_refine_scores_settings_on_the_tuning_split(gen):
+    from engine.evaluation.tune_refine import tune
+
+    settings = ((1, 1, 4, False), (2, 1, 4, True))
+    rec = tune(1, settings=settings, generator=gen)
+    assert [tuple(r[k] for k in ("screen", "max_rounds", "max_nfev", "free_ends")) for r in rec["results"]] \
+        == list(settings)
+    for r in rec["results"]:
+        m = r["median"]
+        assert m["curve"] >= 0 and m["seconds"] > 0
+        assert m["balanced_gap"] == pytest.approx(m["balanced"] - m["curve"])

@@ -252,6 +252,19 @@ def test_fixed_type_and_plain_dtw(gen, curve):
     assert any(c.transmission_angle is not None for c in p.candidates)
 
 
+def test_refinement_screens_four_starts_per_refined_candidate(gen, curve):
+    from engine.synthesis.fidelity import SCREEN, refine_order, refine_top
+
+    pool = synthesize(curve, strategy="affine", generator=gen, seed=0)
+    order = refine_order(pool)
+    got = [i for i, _ in refine_top(pool, 2)]
+    assert len(got) == 2 and set(got) <= set(order[: 2 * SCREEN])
+    assert {i for i, _ in refine_top(pool, 2, screen=1)} == set(order[:2])  # no screening: the top 2
+    assert list(refine_top(pool, 0)) == []
+    with pytest.raises(ValueError):
+        list(refine_top(pool, 2, screen=0))
+
+
 def test_refined_candidates_join_the_pool(gen, curve):
     base = synthesize(curve, strategy="affine", generator=gen, seed=0)
     p = synthesize(curve, strategy="affine", generator=gen, seed=0, refine=3)

@@ -1,4 +1,4 @@
-"""refine / refine_top: never worse than the start, checked by simulating the result again."""
+"""refine / refine_screened: never worse than the start, checked by simulating the result again."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 import engine
 import engine.synthesis.refinement as refinement
-from engine.synthesis.refinement import refine, refine_top
+from engine.synthesis.refinement import refine, refine_screened
 
 CRANK_ROCKER = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
 
@@ -68,6 +68,22 @@ def test_never_worse_and_turns_as_before_on_a_foreign_target():
             np.testing.assert_array_equal(r.joints, CRANK_ROCKER)
 
 
+def test_a_motion_between_locks_may_move_its_locks():
+    rocking = CRANK_ROCKER.copy()
+    rocking[1] = [0.8 * np.cos(0.3), 0.8 * np.sin(0.3)]  # a crank too long to turn: it rocks
+    own = engine.simulate("RRRR", rocking)
+    assert not own.closed
+    target = engine.target_points(own.coupler, 200, False)
+    start = rocking + np.random.default_rng(1).normal(scale=0.04, size=rocking.shape)
+    n_start = engine.simulate("RRRR", start).coupler.shape[0]
+    fixed = refine("RRRR", start, target, invariant=False, free_ends=False)
+    free = refine("RRRR", start, target, invariant=False)  # free_ends, the default
+    assert fixed.trajectory.shape[0] == n_start  # the locks' pose counts held
+    assert free.trajectory.shape[0] != n_start and not free.closed  # the locks moved
+    _check_reported(free, target, False)
+    assert free.dtw < 0.5 * min(fixed.dtw, free.start_dtw)
+
+
 def test_one_simulate_batch_call_per_jacobian(monkeypatch):
     calls = []
     real = refinement.simulate_batch
@@ -83,16 +99,24 @@ def test_one_simulate_batch_call_per_jacobian(monkeypatch):
     assert set(calls) <= {1, n_vars + 1}
 
 
-def test_refine_top_takes_distinct_candidates_by_score():
+def test_screened_refinement_goes_on_with_the_best_after_one_round():
     target = _target()
-    joints = [_perturbed(0), _perturbed(0), _perturbed(1), _perturbed(2, 0.1)]
-    dtw = [engine.dtw(target, engine.simulate("RRRR", j).coupler) for j in joints]
-    loss = [engine.smoothness(engine.simulate("RRRR", j).coupler).loss for j in joints]
-    out = refine_top(["RRRR"] * 4, joints, dtw, loss, target, invariant=False, k=3, max_rounds=1)
-    assert len(out) == 3
-    starts = sorted(r.start_dtw for r in out)
-    assert starts == pytest.approx(sorted(np.unique(dtw))[:3])
-    assert all(r.score <= r.start_score for r in out)
+    joints = [_perturbed(2, 0.1), _perturbed(0), CRANK_ROCKER[:4], _perturbed(1), _perturbed(4, 0.08)]
+    types = ["RRRR"] * len(joints)
+    kw = dict(invariant=False, w_c=1.0, w_s=0.0, dtw_range=(0.0, 1.0), loss_range=(0.0, 1.0))
+    after_one = {i: refine("RRRR", j, target, max_rounds=1, **kw).score
+                 for i, j in enumerate(joints) if i != 2}  # start 2 is invalid: passed over
+    out = list(refine_screened(types, joints, target, keep=2, **kw))
+    best = sorted(after_one, key=lambda i: (after_one[i], i))[:2]
+    assert [pos for pos, _ in out] == best
+    for pos, r in out:  # the screen round, then the rest: the same steps as one refinement
+        whole = refine("RRRR", joints[pos], target, **kw)
+        np.testing.assert_array_equal(r.joints, whole.joints)
+        assert (r.dtw, r.rounds, r.evaluations, r.start_dtw) == (whole.dtw, whole.rounds, whole.evaluations,
+                                                                  whole.start_dtw)
+        _check_reported(r, target, False)
+    assert not list(refine_screened(types, joints, target, keep=2, cancelled=lambda: True, **kw))
+    assert len(list(refine_screened(types, joints, target, keep=9, **kw))) == 4
 
 
 def test_refine_rejects_bad_input():
@@ -101,5 +125,4 @@ def test_refine_rejects_bad_input():
         refine("RRRR", CRANK_ROCKER[:4], target, invariant=False)
     with pytest.raises(ValueError):
         refine("RRRR", CRANK_ROCKER, target, invariant=False, dtw_range=(0.0, -1.0))
-    with pytest.raises(ValueError):
-        refine_top(["RRRR"], [CRANK_ROCKER], [1.0, 2.0], [1.0], target, invariant=False)
+

@@ -2,8 +2,9 @@
 
 - `start_run` synthesizes a pool in the "engine" worker: the raw pool (the generator's
   placements, the paper's pipeline) and the aligned one, posted together as `PoolReady`; then,
-  in the same worker, the aligned pool's top `refine_k` candidates are refined for the weights
-  of the moment, each posting `Refined` as it finishes (the rows appear one by one).
+  in the same worker, `refine_k` of the aligned pool's best candidates are refined for the
+  weights of the moment (`engine.synthesis.fidelity.refine_top`: six screened per refined
+  one), each posting `Refined` as it finishes (the rows appear one by one).
 - `refine_highlighted` (`r`) refines one candidate in the "refine" worker and selects the
   result if it scores better.
 Every message carries the run id; the app drops those of a stale run (cancelled with
@@ -151,18 +152,21 @@ class EngineRuns:
         return None if worker.is_cancelled else {"raw": raw, "aligned": aligned}
 
     def _refine_top(self, run_id: int, pool, worker) -> None:
-        """Refine the pool's top `refine_k` candidates, posting each result (worker thread)."""
-        from engine.synthesis.fidelity import refine_one, refine_order
+        """Refine the pool's `refine_k` most promising candidates (`refine_top`: screened,
+        then refined), posting each result as it finishes (worker thread)."""
+        from engine.synthesis.fidelity import refine_order, refine_top
 
-        order = refine_order(pool)[: self.refine_k] if self.refine_k else []
-        if not order:  # nothing to refine: say so, so the status line stops waiting
+        total = min(self.refine_k, len(refine_order(pool)))
+        if not total:  # nothing to refine: say so, so the status line stops waiting
             self.post_message(Refined(run_id, "aligned", -1, None, 0, 0, pick=False))
-        for done, index in enumerate(order, 1):
-            if worker.is_cancelled:
-                return
-            refined = refine_one(pool, index)
+            return
+        done = 0
+        for done, (index, refined) in enumerate(
+                refine_top(pool, self.refine_k, cancelled=lambda: worker.is_cancelled), 1):
             self.post_message(Refined(run_id, "aligned", pool.candidates[index].id, refined, done,
-                                      len(order), pick=False))
+                                      total, pick=False))
+        if done < total and not worker.is_cancelled:  # fewer starts could be refined: finish
+            self.post_message(Refined(run_id, "aligned", -1, None, total, total, pick=False))
 
     # ---- one refinement (r) ----------------------------------------------------------------
 

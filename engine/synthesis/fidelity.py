@@ -9,16 +9,19 @@ Algorithm 1, `engine.synthesis.selection`).
   a candidate keeps its generator's placement when no transform lowers its DTW. CV_s, J_hat,
   L_smooth and the transmission angle are invariant under it: only DTW changes. `dtw_raw`
   records the DTW before.
-- `refine_pool`: least-squares refinement (`engine.synthesis.refinement.refine`) of the top k
-  candidates by the pool's current score, distinct mechanisms whose refinement the pool does
-  not hold yet, for the pool's own weights; each result becomes a candidate (strategy
-  'refined', `parent` the id it started from) and the pool is selected again over all.
+- `refine_pool`: least-squares refinement (`engine.synthesis.refinement`) of k candidates for
+  the pool's own weights. The candidates are taken by the pool's current score (distinct
+  mechanisms whose refinement the pool does not hold yet, `refine_order`), SCREEN = 6 per
+  refined one; each of those runs one round, and the k whose score is lowest after it go on
+  (`refine_top`): which start refines best is not the one that scores best before. Each
+  result becomes a candidate (strategy 'refined', `parent` the id it started from) and the
+  pool is selected again over all.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,13 +32,17 @@ from engine.metrics.dtw import dtw_batch
 from engine.metrics.smoothness import extra_metrics
 from engine.synthesis.alignment import align_batch
 from engine.synthesis.pool import Candidate, Pool, read_only
-from engine.synthesis.refinement import Refinement, refine
+from engine.synthesis.refinement import Refinement, refine, refine_screened
 
-__all__ = ["DEFAULT_REFINE", "RefinedMechanism", "add_refined", "align_parts", "refine_candidate", "refine_one",
-           "refine_order", "refine_pool"]
+__all__ = ["DEFAULT_REFINE", "RefinedMechanism", "add_refined", "align_parts", "refine_one",
+           "refine_order", "refine_pool", "refine_top"]
 
 DEFAULT_REFINE = 3
 """Candidates the product refines after each pool (`smoothsynth select`, the TUI)."""
+
+SCREEN = 6
+"""Candidates screened (one refinement round each) per refined one (`refine_top`); chosen on
+the tuning split (`python -m engine.evaluation.tune_refine`)."""
 
 
 def align_parts(parts: list[dict], target: np.ndarray, *, invariant: bool, steps: int,
@@ -122,22 +129,53 @@ class RefinedMechanism:
     transmission_angle: float | None
 
 
-def refine_one(pool: Pool, index: int) -> RefinedMechanism | None:
-    """Refine pool.candidates[index] for the pool's weights and ranges; None when refinement
-    does not lower its score or the mechanism cannot be refined. The pool is not changed."""
-    parent = pool.candidates[index]
+def _settings(pool: Pool) -> dict:
+    """`refine`'s settings for the pool's DTW mode, steps, weights and min-max ranges."""
     dtw_range, loss_range = _ranges(pool)
-    try:
-        r = refine(parent.mech_type, parent.joints, pool.target, invariant=pool.dtw_mode == "invariant",
-                   steps=pool.steps, alpha=pool.alpha, w_c=pool.weights.w_c, w_s=pool.weights.w_s,
-                   dtw_range=dtw_range, loss_range=loss_range)
-    except MechanismError:
-        return None
+    return dict(invariant=pool.dtw_mode == "invariant", steps=pool.steps, alpha=pool.alpha,
+                w_c=pool.weights.w_c, w_s=pool.weights.w_s, dtw_range=dtw_range, loss_range=loss_range)
+
+
+def _joined(pool: Pool, parent: Candidate, r: Refinement) -> RefinedMechanism | None:
+    """The refinement r of parent, ready to join the pool; None when it does not lower the score."""
     if not (r.improved and math.isfinite(r.dtw) and math.isfinite(r.l_smooth)):
         return None
     poses = simulate(r.mech_type, r.joints, steps=pool.steps).poses
     sm, sp, ta = extra_metrics(r.trajectory, poses, r.mech_type, pool.steps)
     return RefinedMechanism(parent.id, r, sm, sp, ta)
+
+
+def refine_one(pool: Pool, index: int) -> RefinedMechanism | None:
+    """Refine pool.candidates[index] for the pool's weights and ranges; None when refinement
+    does not lower its score or the mechanism cannot be refined. The pool is not changed."""
+    parent = pool.candidates[index]
+    try:
+        r = refine(parent.mech_type, parent.joints, pool.target, **_settings(pool))
+    except MechanismError:
+        return None
+    return _joined(pool, parent, r)
+
+
+def refine_top(pool: Pool, k: int = DEFAULT_REFINE, screen: int = SCREEN,
+               cancelled: Callable[[], bool] | None = None,
+               **options) -> Iterator[tuple[int, RefinedMechanism | None]]:
+    """The refinements of the pool's k most promising candidates (module doc), for the pool's
+    weights and ranges: yields (candidate index, RefinedMechanism or None) as each finishes.
+    The first `screen` k candidates of `refine_order` each run one round; the k lowest
+    scores after it go on (`engine.synthesis.refinement.refine_screened`). The pool is not
+    changed; cancelled() is asked before each refinement and ends the work. options:
+    `refine_screened`'s max_rounds, max_nfev, max_step_ratio and free_ends."""
+    if isinstance(k, bool) or int(k) != k or k < 0:
+        raise ValueError(f"refine must be an integer >= 0, got {k!r}")
+    if isinstance(screen, bool) or int(screen) != screen or screen < 1:
+        raise ValueError(f"screen must be an integer >= 1, got {screen!r}")
+    if not len(pool) or not k:
+        return
+    order = refine_order(pool)[: int(screen) * int(k)]
+    starts = [pool.candidates[i] for i in order]
+    for pos, r in refine_screened([c.mech_type for c in starts], [c.joints for c in starts], pool.target,
+                                  keep=int(k), cancelled=cancelled, **options, **_settings(pool)):
+        yield order[pos], _joined(pool, starts[pos], r)
 
 
 def add_refined(pool: Pool, refined: RefinedMechanism) -> tuple[Pool, Candidate]:
@@ -158,29 +196,17 @@ def add_refined(pool: Pool, refined: RefinedMechanism) -> tuple[Pool, Candidate]
     return new, next(c for c in new.candidates if c.id == cid)
 
 
-def refine_candidate(pool: Pool, index: int) -> tuple[Pool, Candidate | None]:
-    """Refine pool.candidates[index] (`refine_one`): (the pool with the refined candidate
-    added and selected again, the new candidate), or (pool, None)."""
-    refined = refine_one(pool, index)
-    return (pool, None) if refined is None else add_refined(pool, refined)
-
-
 def refine_pool(pool: Pool, k: int = DEFAULT_REFINE,
                 on_candidate: Callable[[Pool, Candidate | None, int], object] | None = None,
-                cancelled: Callable[[], bool] | None = None) -> Pool:
-    """The pool with its top k candidates refined (module doc). on_candidate(pool, new
-    candidate or None, done) is called after each refinement (for progress); cancelled() is
-    asked before each and stops the work (the pool so far is returned)."""
-    if isinstance(k, bool) or int(k) != k or k < 0:
-        raise ValueError(f"refine must be an integer >= 0, got {k!r}")
-    if not len(pool) or not k:
-        return pool
-    starts = [pool.candidates[i].id for i in refine_order(pool)[: int(k)]]
-    for done, cid in enumerate(starts, 1):
-        if cancelled is not None and cancelled():
-            break
-        index = next(i for i, c in enumerate(pool.candidates) if c.id == cid)
-        pool, new = refine_candidate(pool, index)
+                cancelled: Callable[[], bool] | None = None, screen: int = SCREEN, **options) -> Pool:
+    """The pool with its k most promising candidates refined (`refine_top`), each joining it
+    and the pool selected again. on_candidate(pool, new candidate or None, done) is called
+    after each refinement (for progress); cancelled() is asked before each and stops the
+    work (the pool so far is returned). options: `refine_top`'s."""
+    for done, (_, refined) in enumerate(refine_top(pool, k, screen, cancelled, **options), 1):
+        new = None
+        if refined is not None:
+            pool, new = add_refined(pool, refined)
         if on_candidate is not None:
             on_candidate(pool, new, done)
     return pool

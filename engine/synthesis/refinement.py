@@ -1,4 +1,4 @@
-"""Least-squares refinement of a candidate mechanism on DTW correspondences: `refine`, `refine_top`.
+"""Least-squares refinement of a candidate mechanism on DTW correspondences: `refine`, `refine_screened`.
 
 The variables are all joint coordinates (the type is fixed, every joint free). A round:
 
@@ -14,20 +14,31 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
    equals the gradient of the score there.
 3. `scipy.optimize.least_squares` (trust region reflective) minimizes them; its Jacobian is a
    forward difference through the simulator: the 2n perturbed mechanisms are simulated in ONE
-   `engine.simulate_batch` call per Jacobian.
+   `engine.simulate_batch` call per Jacobian. A trial mechanism whose motion is not of the
+   state's kind gets large residuals (PENALTY). A crank that turns fully must keep doing so
+   with as many poses. A motion between two locks (`free_ends`, the default) may move its
+   locks: the trial is read at the state's crank angles, each clamped into the trial's own
+   range, so a lock that moves in shortens or lengthens the path at that end instead of
+   walling the step off (with `free_ends=False`, as before, the locks' pose counts are fixed,
+   which leaves such a motion a range of a degree or so of lock angle to move in). A
+   free-ends round that is not kept is tried again with the locks' pose counts fixed.
 4. The round's result is kept only if it lowers the score
    w_c (dtw - dtw_lo) / dtw_span + w_s (l_smooth - loss_lo) / loss_span
-   and the mechanism still turns as before: as many poses, reached from the same side of the
-   initial pose (no lock where it turned fully), and a continuous path (the largest step at
-   most `max_step_ratio` times the start's: no jump to the other assembly branch). Otherwise
+   and the mechanism still turns as before: a full turn stays a full turn with as many poses
+   and a motion between locks stays one (with `free_ends=False` also with as many poses on
+   each side of the initial pose), and the path stays continuous (the largest step at most
+   `max_step_ratio` times the start's: no jump to the other assembly branch). Otherwise
    refinement stops. So the result is never worse than the start.
+
+`refine_screened` runs several starts a round each and goes on with the best (the start that
+refines best is often not the one that scored best before).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -41,10 +52,12 @@ from engine.options import MIN_POSES
 from engine.runtime import one_blas_thread
 from engine.synthesis.pool import read_only
 
-__all__ = ["Refinement", "refine", "refine_top"]
+__all__ = ["Refinement", "refine", "refine_screened"]
 
 MAX_ROUNDS = 8  # path recomputations at most (chosen on the tuning split: 8 beat 4)
 MAX_NFEV = 12  # least_squares evaluations per round (each with a Jacobian)
+FREE_ENDS = True  # a motion between locks may move them (module doc, step 3)
+SCREEN_ROUNDS = 1  # rounds every start of `refine_screened` runs before the best go on
 MAX_STEP_RATIO = 3.0
 FD_STEP = 1e-6  # forward-difference step, relative to the mechanism's size
 PENALTY = 10.0  # residual factor of a trial mechanism that does not turn as the start does
@@ -104,6 +117,7 @@ class _Settings:
     dtw_span: float
     loss_lo: float
     loss_span: float
+    free_ends: bool
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,12 +224,20 @@ def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.nd
     def simulate_rows(x_rows: np.ndarray) -> np.ndarray:
         b = simulate_batch(cfg.mech_type, x_rows.reshape(-1, *shape), cfg.steps)
         counter[0] += len(x_rows)
-        trajs = b.coupler[:, :nv]
-        ok = ((b.n_valid == nv) & (b.n_backward == state.n_backward)
-              & np.isfinite(trajs).all(axis=(1, 2)))
+        if state.closed or not cfg.free_ends:
+            trajs = b.coupler[:, :nv]
+            ok = (b.n_valid == nv) & (b.n_backward == state.n_backward)
+        else:  # the state's crank angles, clamped into each trial's range (module doc, step 3)
+            g = np.arange(nv)[None] - state.n_backward + b.n_backward[:, None]
+            g = np.clip(g, 0, np.maximum(b.n_valid, 1)[:, None] - 1)
+            trajs = np.take_along_axis(b.coupler, g[..., None], axis=1)
+            ok = ~b.closed & (b.n_valid >= MIN_POSES)
+        ok &= np.isfinite(trajs).all(axis=(1, 2))
         res = np.empty((len(x_rows), r_start.size))
         if ok.any():
-            res[ok] = _residuals(trajs[ok], target_n, ti, pk, mean, rms, factors)
+            with np.errstate(invalid="ignore", divide="ignore"):  # a trial that stands still
+                res[ok] = _residuals(trajs[ok], target_n, ti, pk, mean, rms, factors)
+            ok &= np.isfinite(res).all(axis=1)
         res[~ok] = bad
         return res
 
@@ -234,79 +256,120 @@ def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.nd
     return sol.x.reshape(shape)
 
 
-def _turns_as_before(new: _State, start: _State, max_step_ratio: float) -> bool:
-    return (new.trajectory.shape[0] == start.trajectory.shape[0] and new.closed == start.closed
-            and new.n_backward == start.n_backward
-            and new.max_step <= max_step_ratio * start.max_step)
+def _turns_as_before(cfg: _Settings, new: _State, start: _State, max_step_ratio: float) -> bool:
+    same_range = cfg.free_ends and not start.closed or (
+        new.trajectory.shape[0] == start.trajectory.shape[0] and new.n_backward == start.n_backward)
+    return new.closed == start.closed and same_range and new.max_step <= max_step_ratio * start.max_step
+
+
+@dataclass(frozen=True, eq=False)
+class _Run:
+    """A refinement under way: its settings, start, current state, rounds kept, whether it
+    has stopped (a round that did not pay), mechanisms simulated and seconds spent."""
+
+    cfg: _Settings
+    start: _State
+    state: _State
+    rounds: int = 0
+    stopped: bool = False
+    evaluations: int = 1
+    seconds: float = 0.0
+
+
+def _begin(mech_type: str, joints, target, *, invariant: bool, steps: int = 360, alpha: float = 0.5,
+           w_c: float = 1.0, w_s: float = 0.0, dtw_range=(0.0, 1.0), loss_range=(0.0, 1.0),
+           free_ends: bool = FREE_ENDS) -> _Run:
+    """The run of `refine` before its first round (its arguments; MechanismError as refine)."""
+    t0 = time.perf_counter()
+    d_lo, d_span = _span(dtw_range, "dtw_range")
+    l_lo, l_span = _span(loss_range, "loss_range")
+    cfg = _Settings(mech_type, np.asarray(target, dtype=np.float64), bool(invariant), int(steps),
+                    float(alpha), float(w_c), float(w_s), d_lo, d_span, l_lo, l_span, bool(free_ends))
+    j0 = np.array(joints, dtype=np.float64)
+    validate(mech_type, j0)
+    start = _evaluate(cfg, j0)
+    if start is None:
+        raise MechanismError(f"{mech_type}: the start mechanism reaches fewer than {MIN_POSES} poses")
+    return _Run(cfg, start, start, seconds=time.perf_counter() - t0)
+
+
+def _advance(run: _Run, rounds: int, max_nfev: int, max_step_ratio: float) -> _Run:
+    """The run after at most `rounds` more rounds (module doc, steps 1-4); a stopped run is
+    returned as it is."""
+    t0 = time.perf_counter()
+    cfg, start, state = run.cfg, run.start, run.state
+    counter, kept, stopped = [run.evaluations], run.rounds, run.stopped
+    def kept_round(round_cfg: _Settings) -> _State | None:
+        new = _evaluate(cfg, _round(round_cfg, state, int(max_nfev), counter))
+        counter[0] += 1
+        ok = new is not None and new.score < state.score and _turns_as_before(cfg, new, start, max_step_ratio)
+        return new if ok else None
+
+    for _ in range(0 if stopped else int(rounds)):
+        new = kept_round(cfg)
+        if new is None and cfg.free_ends and not start.closed:  # the locks where they are
+            new = kept_round(replace(cfg, free_ends=False))
+        if new is None:
+            stopped = True
+            break
+        gain = (state.score - new.score) / max(abs(state.score), 1e-12)
+        state, kept = new, kept + 1
+        if gain < 1e-4:
+            stopped = True
+            break
+    return _Run(cfg, start, state, kept, stopped, counter[0], run.seconds + time.perf_counter() - t0)
+
+
+def _finish(run: _Run) -> Refinement:
+    s, start = run.state, run.start
+    return Refinement(run.cfg.mech_type, read_only(s.joints), read_only(s.trajectory), s.closed,
+                      s.dtw, s.cv_s, s.j_hat, s.l_smooth, s.score, run.rounds, run.evaluations,
+                      run.seconds, s.score < start.score, start.dtw, start.score)
 
 
 def refine(mech_type: str, joints, target, *, invariant: bool, steps: int = 360,
            alpha: float = 0.5, w_c: float = 1.0, w_s: float = 0.0,
            dtw_range: tuple[float, float] = (0.0, 1.0), loss_range: tuple[float, float] = (0.0, 1.0),
            max_rounds: int = MAX_ROUNDS, max_nfev: int = MAX_NFEV,
-           max_step_ratio: float = MAX_STEP_RATIO) -> Refinement:
+           max_step_ratio: float = MAX_STEP_RATIO, free_ends: bool = FREE_ENDS) -> Refinement:
     """Refine one mechanism (joints (n, 2), user units) towards the (n, 2) target (module doc).
 
     invariant: the pool's DTW mode. steps: poses per crank revolution. alpha, w_c, w_s: the
     score's weights; dtw_range, loss_range: (lo, span) of the pool's min-max normalization
     (a span of 0 counts as 1). max_rounds: path recomputations at most; max_nfev:
-    least_squares evaluations per round. Raises MechanismError when the start mechanism is
-    invalid or reaches fewer than 8 poses.
+    least_squares evaluations per round. free_ends: a motion between locks may move them
+    (module doc, step 3). Raises MechanismError when the start mechanism is invalid or
+    reaches fewer than 8 poses.
     """
-    t0 = time.perf_counter()
-    d_lo, d_span = _span(dtw_range, "dtw_range")
-    l_lo, l_span = _span(loss_range, "loss_range")
-    cfg = _Settings(mech_type, np.asarray(target, dtype=np.float64), bool(invariant), int(steps),
-                    float(alpha), float(w_c), float(w_s), d_lo, d_span, l_lo, l_span)
-    j0 = np.array(joints, dtype=np.float64)
-    validate(mech_type, j0)
-    start = _evaluate(cfg, j0)
-    if start is None:
-        raise MechanismError(f"{mech_type}: the start mechanism reaches fewer than {MIN_POSES} poses")
-    counter = [1]
-    state, rounds = start, 0
-    for _ in range(int(max_rounds)):
-        new = _evaluate(cfg, _round(cfg, state, int(max_nfev), counter))
-        counter[0] += 1
-        if new is None or not new.score < state.score or not _turns_as_before(new, start, max_step_ratio):
-            break
-        gain = (state.score - new.score) / max(abs(state.score), 1e-12)
-        state, rounds = new, rounds + 1
-        if gain < 1e-4:
-            break
-    return Refinement(mech_type, read_only(state.joints), read_only(state.trajectory), state.closed,
-                      state.dtw, state.cv_s, state.j_hat, state.l_smooth, state.score, rounds,
-                      counter[0], time.perf_counter() - t0, state.score < start.score,
-                      start.dtw, start.score)
+    run = _begin(mech_type, joints, target, invariant=invariant, steps=steps, alpha=alpha, w_c=w_c,
+                 w_s=w_s, dtw_range=dtw_range, loss_range=loss_range, free_ends=free_ends)
+    return _finish(_advance(run, max_rounds, max_nfev, max_step_ratio))
 
 
-def refine_top(mech_types: Sequence[str], joints: Sequence[np.ndarray], dtw, l_smooth, target, *,
-               invariant: bool, k: int = 3, steps: int = 360, alpha: float = 0.5,
-               w_c: float = 1.0, w_s: float = 0.0, **options) -> tuple[Refinement, ...]:
-    """Refine the k best candidates of a pool by score, distinct mechanisms only.
+def refine_screened(mech_types: Sequence[str], joints: Sequence[np.ndarray], target, *, keep: int,
+                    screen_rounds: int = SCREEN_ROUNDS, max_rounds: int = MAX_ROUNDS,
+                    max_nfev: int = MAX_NFEV, max_step_ratio: float = MAX_STEP_RATIO,
+                    cancelled=None, **settings):
+    """Refine the `keep` most promising of several starts: every start runs `screen_rounds`
+    rounds, then the `keep` with the lowest score after them (ties: the earlier start) go on
+    to `max_rounds` rounds in all. Yields (start position, Refinement) for each of those in
+    that order, as each finishes; a start that raises MechanismError is passed over.
 
-    mech_types, joints ((n_i, 2) user units), dtw, l_smooth (N,): the pool's candidates and
-    raw objectives (l_smooth at `alpha`); the score ranges are the pool's min-max ranges.
-    options: passed to `refine`. Returns the Refinements in the candidates' score order.
-    """
-    d = np.asarray(dtw, dtype=np.float64)
-    loss = np.asarray(l_smooth, dtype=np.float64)
-    if not (len(mech_types) == len(joints) == d.size == loss.size):
-        raise ValueError("mech_types, joints, dtw and l_smooth must have one entry per candidate")
-    if d.size == 0:
-        return ()
-    d_rng = (float(d.min()), float(d.max() - d.min()))
-    l_rng = (float(loss.min()), float(loss.max() - loss.min()))
-    score = (w_c * (d - d_rng[0]) / (d_rng[1] or 1.0) + w_s * (loss - l_rng[0]) / (l_rng[1] or 1.0))
-    picked, seen = [], set()
-    for i in np.lexsort((d, score)):
-        key = (mech_types[i], np.asarray(joints[i], dtype=np.float64).round(12).tobytes())
-        if key in seen:
+    mech_types, joints ((n_i, 2) user units): the starts. settings: `refine`'s invariant,
+    steps, alpha, w_c, w_s, dtw_range, loss_range and free_ends, one for all. cancelled() is asked
+    before each refinement and ends the work."""
+    runs = []
+    for pos, (t, j) in enumerate(zip(mech_types, joints)):
+        if cancelled is not None and cancelled():
+            return
+        try:
+            run = _begin(t, j, target, **settings)
+        except MechanismError:
             continue
-        seen.add(key)
-        picked.append(int(i))
-        if len(picked) == k:
-            break
-    return tuple(refine(mech_types[i], joints[i], target, invariant=invariant, steps=steps,
-                        alpha=alpha, w_c=w_c, w_s=w_s, dtw_range=d_rng, loss_range=l_rng, **options)
-                 for i in picked)
+        runs.append((pos, _advance(run, min(int(screen_rounds), int(max_rounds)), max_nfev, max_step_ratio)))
+    runs.sort(key=lambda pr: (pr[1].state.score, pr[0]))
+    for pos, run in runs[: int(keep)]:
+        if cancelled is not None and cancelled():
+            return
+        yield pos, _finish(_advance(run, int(max_rounds) - min(int(screen_rounds), int(max_rounds)),
+                                    max_nfev, max_step_ratio))

@@ -1,0 +1,125 @@
+"""Tune the refinement's settings (screening, rounds, evaluations) on the tuning split.
+
+Like `engine.evaluation.tune`, this never looks at the validation set or the sketches. For
+each of the first `n` tuning curves it builds the product's pool once (`engine.synthesize`,
+combined strategy, the product's default generator, aligned, not refined; plain DTW as in
+the paper's study) and then, for each setting, refines it as the product does
+(`engine.synthesis.fidelity.refine_pool`, k = 3) for the curve and the balanced preset and
+records the picks:
+
+- `curve`, `curve_l`: the curve preset's pick's DTW (the study's headline figure) and L_smooth;
+- `balanced`, `balanced_l`: the balanced preset's pick's;
+- `seconds`: the wall time of the two refinements.
+
+Medians over curves are reported per setting, with the study's two balanced figures from
+them (`balanced_gap` = median balanced DTW - median curve DTW, `balanced_l_ratio` = median
+balanced L_smooth / median curve L_smooth); the setting with the lowest median `curve`
+figure whose median `seconds` is within the cost budget (1 s per preset, so 2 s) is `best`.
+Run ``python -m engine.evaluation.tune_refine [--n 48] [--out FILE]``; the committed record
+is `engine/data/refine_tuning.json`, and `engine.synthesis.fidelity.SCREEN` and
+`engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` / `FREE_ENDS` hold its choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+# (screen, max_rounds, max_nfev, free_ends); (1, 8, 12, False) is the refinement before
+# screening and free ends
+SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
+            (4, 12, 12, False), (1, 8, 12, True), (2, 8, 12, True), (4, 8, 12, True),
+            (6, 8, 12, True), (4, 12, 12, True))
+KEYS = ("screen", "max_rounds", "max_nfev", "free_ends")
+OUT = Path(__file__).resolve().parents[1] / "data" / "refine_tuning.json"
+BUDGET_S = 2.0  # two refinements of k = 3 at <= 1 s each
+K = 3
+
+
+def score_curve(pool, settings=SETTINGS) -> list[dict]:
+    """Per-setting figures (module doc) of one aligned, unrefined pool (curve preset)."""
+    from engine.synthesis.fidelity import refine_pool
+
+    out = []
+    for setting in settings:
+        t0 = time.perf_counter()
+        kw = dict(zip(KEYS, setting))
+        cur = refine_pool(pool, K, **kw).selected
+        bal = refine_pool(pool.reweight(preset="balanced"), K, **kw).selected
+        out.append({"curve": cur.dtw, "curve_l": cur.l_smooth, "balanced": bal.dtw,
+                    "balanced_l": bal.l_smooth, "seconds": time.perf_counter() - t0})
+    return out
+
+
+def tune(n: int = 48, settings=SETTINGS, generator=None, progress=None) -> dict:
+    """Score every setting on n tuning curves; the record to write."""
+    from engine.model import make_valset
+    from engine.options import DEFAULT_GENERATOR
+    from engine.synthesis.pipeline import synthesize
+
+    generator = DEFAULT_GENERATOR if generator is None else generator
+    split = make_valset.build("tune", n)
+    rows = [[] for _ in settings]
+    t0 = time.perf_counter()
+    for i in range(n):
+        curve = split["curve"][i, : int(split["n_valid"][i])].astype(np.float64)
+        pool = synthesize(curve, strategy="combined", generator=generator, preset="curve",
+                          dtw_mode="plain", seed=i)
+        if not pool.candidates:
+            continue
+        for r, figures in zip(rows, score_curve(pool, settings)):
+            r.append(figures)
+        if progress is not None:
+            progress(i + 1, n, time.perf_counter() - t0, _medians(settings, rows))
+    results = _medians(settings, rows)
+    ok = [r for r in results if r["median"]["seconds"] <= BUDGET_S] or results
+    best = min(ok, key=lambda r: r["median"]["curve"])
+    return {"split": "tune", "n_curves": n, "dtw_mode": "plain", "generator": str(generator),
+            "k": K, "criterion": f"lowest median curve-pick DTW with median seconds <= {BUDGET_S}",
+            "results": results,
+            "best": {key: best[key] for key in KEYS}}
+
+
+def _medians(settings, rows) -> list[dict]:
+    out = []
+    for setting, got in zip(settings, rows):
+        med = {key: float(np.median([x[key] for x in got])) if got else float("nan")
+               for key in ("curve", "curve_l", "balanced", "balanced_l", "seconds")}
+        med["balanced_gap"] = med["balanced"] - med["curve"]
+        med["balanced_l_ratio"] = med["balanced_l"] / med["curve_l"]
+        out.append({**dict(zip(KEYS, setting)), "median": med})
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    from engine.atomic import atomic_open
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=48, help="tuning curves (default 48)")
+    p.add_argument("--out", type=Path, default=OUT, help=f"record (default {OUT})")
+    p.add_argument("--only", type=str, default=None,
+                   help="indices into SETTINGS to run, comma-separated (default: all)")
+    a = p.parse_args(argv)
+    settings = SETTINGS if a.only is None else tuple(SETTINGS[int(i)] for i in a.only.split(","))
+
+    def show(done, n, seconds, results):
+        print(f"{done}/{n} curves, {seconds:.0f} s", flush=True)
+        for r in results:
+            m = r["median"]
+            print(f"  screen {r['screen']} rounds {r['max_rounds']} nfev {r['max_nfev']} free ends "
+                  f"{r['free_ends']}: curve {m['curve']:.3f} "
+                  f"balanced gap {m['balanced_gap']:+.3f} L ratio {m['balanced_l_ratio']:.3f} "
+                  f"{m['seconds']:.2f} s", flush=True)
+
+    rec = tune(a.n, settings, progress=show)
+    with atomic_open(a.out, "w") as f:
+        json.dump(rec, f, indent=1)
+    print(f"best: {rec['best']} -> {a.out}")
+
+
+if __name__ == "__main__":
+    main()
