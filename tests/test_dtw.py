@@ -412,3 +412,48 @@ def test_invariant_equals_bruteforce_on_coupler_curves():
     arc = curves[1][40:250]  # an open candidate: both directions only
     assert dtw(target, arc, invariant=True) == min(dtw(target, arc), dtw(target, arc[::-1]))
     assert dtw_invariant_bruteforce(target, arc) == dtw(target, arc, invariant=True)
+
+
+def _takes_other_direction_first(t, c):
+    """Whether `invariant_into` finishes the direction with the larger first value first."""
+    from engine.metrics import dtw_invariant as inv
+    from engine.metrics import dtw_kernels as ker
+
+    _, tx, ty, cx, cy = ker.prepare(t, c)
+    n, m = len(tx), len(cx)
+    work = inv.scratch(n, m)
+    dirs = []
+    for x, y in ((cx, cy), (cx[::-1].copy(), cy[::-1].copy())):
+        sx, sy = ker.rolled(x, y, ker.nearest_start(tx, ty, x, y))
+        lo, hi = inv.path_store(n, m)
+        dirs.append((inv.cyclic_start(tx, ty, sx, sy, lo, hi, work), sx, sy, lo, hi))
+    a = 1 if dirs[1][0] < dirs[0][0] else 0
+    _, sx, sy, lo, hi = dirs[1 - a]
+    return inv.cyclic_bound(tx, ty, sx, sy, lo, hi, work, dirs[a][0]) < ker._SWAP * dirs[a][0]
+
+
+def test_other_direction_first_is_exact():
+    # pairs where the direction with the larger first value finishes first (bounded by the
+    # other's first value, its whole-cycle bound passed in): value, shift and direction
+    rng = np.random.default_rng(77)
+    swapped = 0
+    for _ in range(60):
+        n, m = int(rng.integers(20, 70)), int(rng.integers(30, 120))
+        t = _closed_curve(rng, n, noise=0.02)
+        c = _closed_curve(rng, m, noise=float(rng.choice([0.0, 0.05, 0.3])))
+        kind = rng.integers(3)
+        if kind == 1:  # a reversed near-copy: the reversed direction wins
+            c = 1.03 * np.roll(t[np.linspace(0, n - 1, m).astype(int)], int(rng.integers(m)), axis=0)[::-1]
+            c = c + 0.05 * rng.normal(size=c.shape)
+        elif kind == 2:  # flat loops: both directions nearly tie
+            th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+            t = np.c_[np.cos(th), 0.05 * np.sin(th)] + 0.02 * rng.normal(size=(n, 2))
+            th = np.linspace(0, 2 * np.pi, m, endpoint=False) + rng.random()
+            c = np.c_[np.cos(th), 0.05 * np.sin(th)] + 0.02 * rng.normal(size=(m, 2))
+        swapped += _takes_other_direction_first(t, c)
+        value, shift, rev = dtw_align(t, c, closed=True)
+        slow = [_shift_values_bruteforce(t, c), _shift_values_bruteforce(t, c[::-1])]
+        best = min(slow[0].min(), slow[1].min())
+        assert value == pytest.approx(best, rel=1e-12, abs=1e-15)
+        assert slow[int(rev)][shift] == pytest.approx(best, rel=1e-12, abs=1e-15)
+    assert swapped >= 3

@@ -39,10 +39,15 @@ sweep a band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diag
 paths of nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep
 pays a fixed cost on each of the n + m - 1 diagonals); both give the same values. The
 invariant caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that
-its shift 0 starts at the candidate point nearest the target's start, runs `cyclic_start` of
-both directions first, then `cyclic_finish` of the direction with the smaller first value,
-then the other one with the first one's best as its bound. Memory: O(n (n + m)) for the
-invariant kernel, in one `scratch` per call (a batch shares one).
+its shift 0 starts at the candidate point nearest the target's start and runs `cyclic_start`
+of both directions first. Call A the direction with the smaller first value v0 and B the
+other: B's whole-cycle bound (`cyclic_bound`, against v0 of A) decides the order. If it is
+clearly below A's v0, B finishes first (`cyclic_finish` with v0 of A as its bound and the
+bound passed in, not computed again), then A with the best value so far; otherwise A
+first, then B, whose whole cycle is skipped without another DP if its bound exceeds A's
+best. Both orders are exact: a value is only ever dropped when its bound is strictly above
+a value computed in one of the directions. Memory: O(n (n + m)) for the invariant kernel,
+in one `scratch` per call (a batch shares one).
 """
 
 from __future__ import annotations
@@ -220,6 +225,44 @@ def cyclic_start(tx, ty, cx, cy, lo, hi, work):
     return v
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _band_between(lo, hi, ua, ub, a, b, m, L, R):
+    """L, R = the band of every shift strictly between pivots a = ua * G and b = ub * G
+    (the stored paths of ua and ub, clamped to those shifts' columns); returns its cells."""
+    cells = 0
+    for i in range(L.shape[0]):
+        la = lo[ua, i]
+        rb = hi[ub, i]
+        L[i] = la if la > a + 1 else a + 1
+        R[i] = rb if rb < b + m - 2 else b + m - 2
+        cells += R[i] - L[i] + 1
+    return cells
+
+
+@njit(cache=True, nogil=True)
+def _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, work, bound):
+    """The relaxed lower bound of the shifts a < k < b in the band L, R of `cells` cells
+    (`coverage`, then the row or diagonal sweep by the band's size), +inf past `bound`."""
+    rows, diag, cov = work[2], work[3], work[5]
+    coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
+    if cells < _ROW_CELLS:
+        return relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, bound)
+    return relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, bound)
+
+
+@njit(cache=True, nogil=True)
+def cyclic_bound(tx, ty, cx, cy, lo, hi, work, bound):
+    """The relaxed lower bound of every shift 0 < k < m (the whole cycle's, as `cyclic_finish`
+    tests it) from the paths of `cyclic_start`; +inf once it exceeds `bound`."""
+    n = tx.shape[0]
+    m = cx.shape[0]
+    cx2, cy2, rx, ry = _doubled(cx, cy)
+    L = np.empty(n, dtype=np.int64)
+    R = np.empty(n, dtype=np.int64)
+    cells = _band_between(lo, hi, 0, lo.shape[0] - 1, 0, m, m, L, R)
+    return _subtree_bound(tx, ty, cx2, cy2, rx, ry, 0, m, L, R, cells, work, bound)
+
+
 @njit(cache=True, nogil=True)
 def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m:
@@ -227,11 +270,11 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     lo, hi = path_store(tx.shape[0], cx.shape[0])
     work = scratch(tx.shape[0], cx.shape[0])
     v0 = cyclic_start(tx, ty, cx, cy, lo, hi, work)
-    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work)
+    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, -np.inf, lo, hi, work)
 
 
 @njit(cache=True, nogil=True)
-def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
+def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, lo, hi, work):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m, given
     shift 0's value v0 and the paths lo, hi of `cyclic_start` (work: `scratch`).
 
@@ -239,14 +282,16 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
     u * (_LANES + 1); the _LANES shifts between two solved pivots go through `_leaf_lanes`.
     With `prune`, a subtree of at most _PRUNE_SPAN pivot gaps whose band lower bound
     exceeds min(bound, best value so far) is skipped and its shifts get +inf: exact for
-    the minimum (a skipped shift is strictly worse than one computed).
+    the minimum (a skipped shift is strictly worse than one computed or than `bound`).
+    lb0: the whole cycle's bound if the caller has it (`cyclic_bound`; used instead of
+    computing it again), else -inf.
     """
     n = tx.shape[0]
     m = cx.shape[0]
     G = _LANES + 1
     cx2, cy2, rx, ry = _doubled(cx, cy)
     n_piv = lo.shape[0] - 1
-    buf, rbuf, rows, diag, base, cov = work
+    buf, rbuf, rows, _, base, _ = work
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
     vals[0] = v0
@@ -264,20 +309,14 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lo, hi, work):
         b = min(ub * G, m)
         if b - a < 2:
             continue
-        cells = 0
-        for i in range(n):  # the band of every shift strictly between a and b
-            la = lo[ua, i]
-            rb = hi[ub, i]
-            L[i] = la if la > a + 1 else a + 1
-            R[i] = rb if rb < b + m - 2 else b + m - 2
-            cells += R[i] - L[i] + 1
-        if prune and (ub - ua <= _PRUNE_SPAN or bound < v0):  # any span against the other direction
-            coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
-            if cells < _ROW_CELLS:
-                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
-            else:
-                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
-            if lb > best:
+        cells = _band_between(lo, hi, ua, ub, a, b, m, L, R)
+        if prune and ua == 0 and ub == n_piv and lb0 > -np.inf:  # the whole cycle's, passed in
+            if lb0 > best:
+                for k in range(1, m):
+                    vals[k] = np.inf
+                continue
+        elif prune and (ub - ua <= _PRUNE_SPAN or bound < v0):  # any span against the other direction
+            if _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, work, best) > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
                 continue

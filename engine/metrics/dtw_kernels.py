@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-from engine.metrics.dtw_invariant import cyclic_finish, cyclic_start, path_store, scratch, scratch_for
+from engine.metrics.dtw_invariant import cyclic_bound, cyclic_finish, cyclic_start, path_store, scratch, scratch_for
 
 OK, BAD_TARGET, BAD_CANDIDATE, FLAT_TARGET = 0, 1, 2, 3  # prepare's status codes
+_SWAP = 0.99  # the other direction finishes first if its whole-cycle bound is below this * v0
 
 __all__ = ["BAD_CANDIDATE", "BAD_TARGET", "FLAT_TARGET", "OK", "align_values", "all_finite",
            "batch_values", "bruteforce_values", "dtw_sq", "invariant_into", "invariant_sq", "longest",
@@ -178,9 +179,12 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
 
     Each direction is rolled so that its first full DP (`cyclic_start`) is at the point
     nearest the target's start (the likely best shift). Both first DPs run before either
-    recursion; the direction with the smaller first value finishes first, so that the other
-    one prunes against its best. Ties go to the forward direction, then the smallest shift
-    (a pruned shift is strictly worse than the minimum, so it never hides a tie).
+    recursion. The direction with the smaller first value (a) finishes first, so that the
+    other one prunes against its best, unless the other one's whole-cycle bound (computed
+    here against a's first value, and passed on) is below _SWAP times it: then that one
+    finishes first, bounded by a's first value, and a prunes against its best. Ties go to
+    the forward direction, then the smallest shift (a pruned shift is strictly worse than
+    the minimum, so it never hides a tie).
     """
     n = tx.shape[0]
     m = cx.shape[0]
@@ -199,13 +203,20 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
     flo, fhi = path_store(n, m)
     rlo, rhi = path_store(n, m)
     v0 = np.array([cyclic_start(tx, ty, fx, fy, flo, fhi, work), cyclic_start(tx, ty, rx, ry, rlo, rhi, work)])
+    a = 1 if v0[1] < v0[0] else 0  # the direction with the smaller first value
+    if a == 0:
+        lb = cyclic_bound(tx, ty, rx, ry, rlo, rhi, work, v0[0])  # the other one's whole cycle
+    else:
+        lb = cyclic_bound(tx, ty, fx, fy, flo, fhi, work, v0[1])
+    first = 1 - a if lb < _SWAP * v0[a] else a
     vals = np.empty((2, m))
-    best = np.inf
-    for d in (1, 0) if v0[1] < v0[0] else (0, 1):
+    best = np.inf if first == a else v0[a]
+    for d in (first, 1 - first):
+        lb0 = -np.inf if d == a else lb
         if d == 1:
-            cyclic_finish(tx, ty, rx, ry, vals[1], v0[1], best, True, rlo, rhi, work)
+            cyclic_finish(tx, ty, rx, ry, vals[1], v0[1], best, True, lb0, rlo, rhi, work)
         else:
-            cyclic_finish(tx, ty, fx, fy, vals[0], v0[0], best, True, flo, fhi, work)
+            cyclic_finish(tx, ty, fx, fy, vals[0], v0[0], best, True, lb0, flo, fhi, work)
         for k in range(m):
             best = vals[d, k] if vals[d, k] < best else best
     best = np.inf
