@@ -186,13 +186,13 @@ def coverage(tx, ty, cx2, cy2, a, b, L, R, C):
         j0 = max(L[i], w0)
         uj = uint64(j0)
         one = uint64(1)
-        for t in range(min(R[i], w1) + 1 - j0):  # unsigned offsets: no wraparound, vectorizes
+        for t in range(min(R[i], w1) + 1 - j0):  # unsigned offsets: no wraparound check, vectorizes
             ut = uint64(t)
             ex = x0 - cx2[uj + ut]
             ey = y0 - cy2[uj + ut]
             d = ex * ex + ey * ey
             c = C[uj + ut + one]
-            C[uj + ut + one] = d if d < c else c
+            C[uj + ut + one] = (d if d < c else c) + 0.0  # a plain store, not a masked one (slow on AMD)
     C[w0] = 0.0
     for x in range(w0, w1 + 1):
         C[x + 1] = C[x] + (C[x + 1] if C[x + 1] < inf else 0.0)
