@@ -429,7 +429,9 @@ def _takes_other_direction_first(t, c):
         dirs.append((inv.cyclic_start(tx, ty, sx, sy, lo, hi, work), sx, sy, lo, hi))
     a = 1 if dirs[1][0] < dirs[0][0] else 0
     _, sx, sy, lo, hi = dirs[1 - a]
-    return inv.cyclic_bound(tx, ty, sx, sy, lo, hi, work, dirs[a][0]) < ker._SWAP * dirs[a][0]
+    vals = np.empty(m)
+    lb = inv.cyclic_finish(tx, ty, sx, sy, vals, dirs[1 - a][0], dirs[a][0], True, -np.inf, True, lo, hi, work)
+    return lb < ker._SWAP * dirs[a][0]
 
 
 def test_other_direction_first_is_exact():

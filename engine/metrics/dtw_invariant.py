@@ -41,11 +41,11 @@ pays a fixed cost on each of the n + m - 1 diagonals); both give the same values
 invariant caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that
 its shift 0 starts at the candidate point nearest the target's start and runs `cyclic_start`
 of both directions first. Call A the direction with the smaller first value v0 and B the
-other: B's whole-cycle bound (`cyclic_bound`, against v0 of A) decides the order. If it is
-clearly below A's v0, B finishes first (`cyclic_finish` with v0 of A as its bound and the
-bound passed in, not computed again), then A with the best value so far; otherwise A
-first, then B, whose whole cycle is skipped without another DP if its bound exceeds A's
-best. Both orders are exact: a value is only ever dropped when its bound is strictly above
+other: B's whole-cycle bound (`cyclic_finish` with `only_bound`, against v0 of A) decides
+the order. If it is clearly below A's v0, B finishes first (`cyclic_finish` with v0 of A
+as its bound and the bound passed in, not computed again), then A with the best value so
+far; otherwise A first, then B, whose whole cycle is skipped without another DP if its
+bound exceeds A's best. Both orders are exact: a value is only ever dropped when its bound is strictly above
 a value computed in one of the directions. Memory: O(n (n + m)) for the invariant kernel,
 in one `scratch` per call (a batch shares one).
 """
@@ -240,41 +240,17 @@ def _band_between(lo, hi, ua, ub, a, b, m, L, R):
 
 
 @njit(cache=True, nogil=True)
-def _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, work, bound):
-    """The relaxed lower bound of the shifts a < k < b in the band L, R of `cells` cells
-    (`coverage`, then the row or diagonal sweep by the band's size), +inf past `bound`."""
-    rows, diag, cov = work[2], work[3], work[5]
-    coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
-    if cells < _ROW_CELLS:
-        return relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, bound)
-    return relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, bound)
-
-
-@njit(cache=True, nogil=True)
-def cyclic_bound(tx, ty, cx, cy, lo, hi, work, bound):
-    """The relaxed lower bound of every shift 0 < k < m (the whole cycle's, as `cyclic_finish`
-    tests it) from the paths of `cyclic_start`; +inf once it exceeds `bound`."""
-    n = tx.shape[0]
-    m = cx.shape[0]
-    cx2, cy2, rx, ry = _doubled(cx, cy)
-    L = np.empty(n, dtype=np.int64)
-    R = np.empty(n, dtype=np.int64)
-    cells = _band_between(lo, hi, 0, lo.shape[0] - 1, 0, m, m, L, R)
-    return _subtree_bound(tx, ty, cx2, cy2, rx, ry, 0, m, L, R, cells, work, bound)
-
-
-@njit(cache=True, nogil=True)
 def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m:
     `cyclic_start`, then `cyclic_finish`."""
     lo, hi = path_store(tx.shape[0], cx.shape[0])
     work = scratch(tx.shape[0], cx.shape[0])
     v0 = cyclic_start(tx, ty, cx, cy, lo, hi, work)
-    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, -np.inf, lo, hi, work)
+    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, -np.inf, False, lo, hi, work)
 
 
 @njit(cache=True, nogil=True)
-def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, lo, hi, work):
+def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, hi, work):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m, given
     shift 0's value v0 and the paths lo, hi of `cyclic_start` (work: `scratch`).
 
@@ -283,15 +259,16 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, lo, hi, work):
     With `prune`, a subtree of at most _PRUNE_SPAN pivot gaps whose band lower bound
     exceeds min(bound, best value so far) is skipped and its shifts get +inf: exact for
     the minimum (a skipped shift is strictly worse than one computed or than `bound`).
-    lb0: the whole cycle's bound if the caller has it (`cyclic_bound`; used instead of
-    computing it again), else -inf.
+    lb0: the whole cycle's bound if the caller has it (used instead of computing it again),
+    else -inf. With `only_bound` (and `prune`), returns just that whole-cycle bound (+inf
+    once it exceeds `bound`; vals untouched but vals[0]), else -inf.
     """
     n = tx.shape[0]
     m = cx.shape[0]
     G = _LANES + 1
     cx2, cy2, rx, ry = _doubled(cx, cy)
     n_piv = lo.shape[0] - 1
-    buf, rbuf, rows, _, base, _ = work
+    buf, rbuf, rows, diag, base, cov = work
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
     vals[0] = v0
@@ -310,16 +287,21 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, lo, hi, work):
         if b - a < 2:
             continue
         cells = _band_between(lo, hi, ua, ub, a, b, m, L, R)
+        lb = -np.inf
         if prune and ua == 0 and ub == n_piv and lb0 > -np.inf:  # the whole cycle's, passed in
-            if lb0 > best:
-                for k in range(1, m):
-                    vals[k] = np.inf
-                continue
-        elif prune and (ub - ua <= _PRUNE_SPAN or bound < v0):  # any span against the other direction
-            if _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, work, best) > best:
-                for k in range(a + 1, b):
-                    vals[k] = np.inf
-                continue
+            lb = lb0
+        elif prune and (ub - ua <= _PRUNE_SPAN or bound < v0 or only_bound):  # any span vs the other direction
+            coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
+            if cells < _ROW_CELLS:
+                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
+            else:
+                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
+        if only_bound:
+            return lb
+        if lb > best:
+            for k in range(a + 1, b):
+                vals[k] = np.inf
+            continue
         if ub - ua == 1:
             _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, best if prune else np.inf)
             for k in range(a + 1, b):
@@ -370,3 +352,4 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, lo, hi, work):
             sa[top + 1] = uk
             sb[top + 1] = ub
         top += 2
+    return -np.inf

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-from engine.metrics.dtw_invariant import cyclic_bound, cyclic_finish, cyclic_start, path_store, scratch, scratch_for
+from engine.metrics.dtw_invariant import cyclic_finish, cyclic_start, path_store, scratch, scratch_for
 
 OK, BAD_TARGET, BAD_CANDIDATE, FLAT_TARGET = 0, 1, 2, 3  # prepare's status codes
 _SWAP = 0.99  # the other direction finishes first if its whole-cycle bound is below this * v0
@@ -202,21 +202,25 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
     rx, ry = rolled(rcx, rcy, g[1])
     flo, fhi = path_store(n, m)
     rlo, rhi = path_store(n, m)
-    v0 = np.array([cyclic_start(tx, ty, fx, fy, flo, fhi, work), cyclic_start(tx, ty, rx, ry, rlo, rhi, work)])
+    xs, ys, los, his = (fx, rx), (fy, ry), (flo, rlo), (fhi, rhi)  # by direction: one call site each
+    v0 = np.empty(2)
+    for d in range(2):
+        v0[d] = cyclic_start(tx, ty, xs[d], ys[d], los[d], his[d], work)
     a = 1 if v0[1] < v0[0] else 0  # the direction with the smaller first value
-    if a == 0:
-        lb = cyclic_bound(tx, ty, rx, ry, rlo, rhi, work, v0[0])  # the other one's whole cycle
-    else:
-        lb = cyclic_bound(tx, ty, fx, fy, flo, fhi, work, v0[1])
-    first = 1 - a if lb < _SWAP * v0[a] else a
     vals = np.empty((2, m))
-    best = np.inf if first == a else v0[a]
-    for d in (first, 1 - first):
-        lb0 = -np.inf if d == a else lb
-        if d == 1:
-            cyclic_finish(tx, ty, rx, ry, vals[1], v0[1], best, True, lb0, rlo, rhi, work)
-        else:
-            cyclic_finish(tx, ty, fx, fy, vals[0], v0[0], best, True, lb0, flo, fhi, work)
+    lb = np.inf
+    first = a
+    best = np.inf
+    for step in range(3):  # the other direction's whole-cycle bound, then the two finishes
+        d = 1 - a if step == 0 else (first if step == 1 else 1 - first)
+        lb0 = lb if step > 0 and d != a else -np.inf
+        r = cyclic_finish(tx, ty, xs[d], ys[d], vals[d], v0[d], v0[a] if step == 0 else best, True, lb0,
+                          step == 0, los[d], his[d], work)
+        if step == 0:
+            lb = r
+            first = 1 - a if lb < _SWAP * v0[a] else a
+            best = np.inf if first == a else v0[a]
+            continue
         for k in range(m):
             best = vals[d, k] if vals[d, k] < best else best
     best = np.inf
