@@ -34,7 +34,7 @@ term the free ends let a path skip much of the candidate and the bound of a wide
 weak (about half the best value); with it the bound of the whole cycle is within a few
 percent of the direction's minimum. Subtrees of at most _PRUNE_SPAN pivot gaps are tested,
 and every subtree, the whole cycle first, when the bound passed in (the other direction's
-best) is below the direction's first value. (3) The band DPs (`engine.metrics.dtw_band`)
+best so far) is below the direction's first value. (3) The band DPs (`engine.metrics.dtw_band`)
 sweep a band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the
 paths of nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep
 pays a fixed cost on each of the n + m - 1 diagonals); both give the same values. The
@@ -45,9 +45,10 @@ other: B's whole-cycle bound (`cyclic_finish` with `only_bound`, against v0 of A
 the order. If it is clearly below A's v0, B finishes first (`cyclic_finish` with v0 of A
 as its bound and the bound passed in, not computed again), then A with the best value so
 far; otherwise A first, then B, whose whole cycle is skipped without another DP if its
-bound exceeds A's best. Both orders are exact: a value is only ever dropped when its bound is strictly above
-a value computed in one of the directions. Memory: O(n (n + m)) for the invariant kernel,
-in one `scratch` per call (a batch shares one).
+bound exceeds A's best. Both orders are exact: a shift is only ever dropped when its bound
+is strictly above a value computed in one of the directions (the bound passed in is A's v0
+or the best value of the direction finished first). Memory: O(n (n + m)) for the
+invariant kernel, in one `scratch` per call (a batch shares one).
 """
 
 from __future__ import annotations
