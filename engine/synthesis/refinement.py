@@ -358,6 +358,7 @@ def refine_screened(mech_types: Sequence[str], joints: Sequence[np.ndarray], tar
     mech_types, joints ((n_i, 2) user units): the starts. settings: `refine`'s invariant,
     steps, alpha, w_c, w_s, dtw_range, loss_range and free_ends, one for all. cancelled() is asked
     before each refinement and ends the work."""
+    first = min(int(screen_rounds), int(max_rounds))
     runs = []
     for pos, (t, j) in enumerate(zip(mech_types, joints)):
         if cancelled is not None and cancelled():
@@ -366,10 +367,9 @@ def refine_screened(mech_types: Sequence[str], joints: Sequence[np.ndarray], tar
             run = _begin(t, j, target, **settings)
         except MechanismError:
             continue
-        runs.append((pos, _advance(run, min(int(screen_rounds), int(max_rounds)), max_nfev, max_step_ratio)))
+        runs.append((pos, _advance(run, first, max_nfev, max_step_ratio)))
     runs.sort(key=lambda pr: (pr[1].state.score, pr[0]))
     for pos, run in runs[: int(keep)]:
         if cancelled is not None and cancelled():
             return
-        yield pos, _finish(_advance(run, int(max_rounds) - min(int(screen_rounds), int(max_rounds)),
-                                    max_nfev, max_step_ratio))
+        yield pos, _finish(_advance(run, int(max_rounds) - first, max_nfev, max_step_ratio))
