@@ -39,7 +39,7 @@ def test_import_engine_is_lazy():
 
 
 @pytest.mark.parametrize("module", ["engine.synthesis.pipeline", "engine.evaluation.study", "tui.batch",
-                                    "tui.cli"])
+                                    "tui.batch_study", "tui.cli"])
 def test_batch_paths_never_load_textual(module):
     assert "textual" not in _fresh(f"import {module}")
 

@@ -1,6 +1,7 @@
 """The `smoothsynth` console script: its argument parser, the TUI command and the dispatch.
 
-The batch subcommands live in `tui.batch`, which imports no textual, so they start fast.
+The batch subcommands live in `tui.batch` and `tui.batch_study`, which import no textual, so they
+start fast.
 
 Exit codes are part of the interface (`ExitCode`): 0 success, 2 a user mistake (bad file or
 option; one line on stderr, no traceback, no output file written).
@@ -12,7 +13,7 @@ import argparse
 import sys
 
 from engine.options import DEFAULT_GENERATOR, DTW_MODES, GENERATORS, PRESETS, STRATEGIES
-from tui import batch
+from tui import batch, batch_study
 from tui.batch import ExitCode
 
 
@@ -159,8 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "tui":
         return int(_tui(args))
-    command = {"simulate": batch.simulate, "select": batch.select, "evaluate": batch.evaluate,
-               "train": batch.train}.get(args.command)
+    command = {"simulate": batch.simulate, "select": batch.select, "evaluate": batch_study.evaluate,
+               "train": batch_study.train}.get(args.command)
     if command is not None:
         return int(command(args))
     parser.print_help()
