@@ -79,9 +79,9 @@ def invariant_batch_rows(target, cands, label):
     from dtaidistance import dtw_ndim
 
     D.dtw_batch(target, cands[:2], invariant=True)
-    t_inv = per_call(lambda: D.dtw_batch(target, cands, invariant=True), [()], 3) / len(cands)
-    t_plain = per_call(lambda: D.dtw_batch(target, cands), [()], 3) / len(cands)
-    t_one = per_call(lambda t, c: D.dtw(t, c, invariant=True), [(target, c) for c in cands], 3)
+    t_inv = per_call(lambda: D.dtw_batch(target, cands, invariant=True), [()], 7) / len(cands)
+    t_plain = per_call(lambda: D.dtw_batch(target, cands), [()], 7) / len(cands)
+    t_one = per_call(lambda t, c: D.dtw(t, c, invariant=True), [(target, c) for c in cands], 7)
     peer = [D.prepare(target, c)[1:] for c in cands[:8]]
     args = [(np.c_[tx, ty], np.c_[cx, cy]) for tx, ty, cx, cy in peer]
     t_dd = per_call(dtw_ndim.distance_fast, args, repeats=3)
@@ -98,6 +98,35 @@ def engine_target(curve: np.ndarray) -> np.ndarray:
     import engine
 
     return engine.target_points(curve, n=INV_N)
+
+
+def bruteforce_rows(rng, threads: int) -> None:
+    """The invariant DTW against brute force (every shift and direction), 200 x 360 pairs."""
+    numba.set_num_threads(1)
+    inv_pairs = [(smooth_curve(rng, INV_N), smooth_curve(rng, INV_M)) for _ in range(4)]
+    base = smooth_curve(np.random.default_rng(1), INV_M)
+    inv_pairs.append((base[::2][:INV_N], 1.05 * np.roll(base, 77, axis=0)[::-1]))  # near copy
+    D.dtw(*inv_pairs[0], invariant=True)
+    D.dtw_invariant_bruteforce(*inv_pairs[0])
+    inv_fast = [D.dtw(t, c, invariant=True) for t, c in inv_pairs]
+    inv_slow = [D.dtw_invariant_bruteforce(t, c) for t, c in inv_pairs]
+    diff_inv = float(np.max(np.abs(np.subtract(inv_fast, inv_slow))))
+    t_inv = per_call(lambda t, c: D.dtw(t, c, invariant=True), inv_pairs, repeats=3)
+    t_bf = per_call(D.dtw_invariant_bruteforce, inv_pairs, repeats=2, min_time=0.5)
+    numba.set_num_threads(threads)
+    inv_batch = [c for _, c in inv_pairs] * 4
+    t_inv_b = per_call(
+        lambda t, cs: D.dtw_batch(t, cs, invariant=True), [(inv_pairs[0][0], inv_batch)], repeats=2
+    ) / len(inv_batch)
+
+    print(f"invariant closed DTW, {INV_N} x {INV_M} (all {INV_M} shifts x 2 directions), "
+          f"{len(inv_pairs)} pairs")
+    print(f"  {'implementation':<36}{'ms/pair':>10}{'speedup':>12}")
+    print(f"  {'ours (Maes + pruning), 1 thread':<36}{t_inv * 1e3:>10.3f}{t_bf / t_inv:>11.1f}x")
+    print(f"  {f'ours dtw_batch, {threads} threads':<36}{t_inv_b * 1e3:>10.3f}"
+          f"{t_bf / t_inv_b:>11.1f}x")
+    print(f"  {'brute force (720 plain DPs)':<36}{t_bf * 1e3:>10.3f}{1.0:>11.1f}x")
+    print(f"  max |fast - brute force| = {diff_inv:.2e}")
 
 
 def main() -> None:
@@ -140,23 +169,6 @@ def main() -> None:
     t_ts = per_call(tsm.dtw, [(tn, c) for c in cn[:16]], repeats=3)
     t_dd = per_call(dtw_ndim.distance_fast, [(tn, c) for c in cn], repeats=3)
 
-    # ---- invariant closed variant, 200 x 360
-    inv_pairs = [(smooth_curve(rng, INV_N), smooth_curve(rng, INV_M)) for _ in range(4)]
-    base = smooth_curve(np.random.default_rng(1), INV_M)
-    inv_pairs.append((base[::2][:INV_N], 1.05 * np.roll(base, 77, axis=0)[::-1]))  # near copy
-    D.dtw(*inv_pairs[0], invariant=True)
-    D.dtw_invariant_bruteforce(*inv_pairs[0])
-    inv_fast = [D.dtw(t, c, invariant=True) for t, c in inv_pairs]
-    inv_slow = [D.dtw_invariant_bruteforce(t, c) for t, c in inv_pairs]
-    diff_inv = float(np.max(np.abs(np.subtract(inv_fast, inv_slow))))
-    t_inv = per_call(lambda t, c: D.dtw(t, c, invariant=True), inv_pairs, repeats=3)
-    t_bf = per_call(D.dtw_invariant_bruteforce, inv_pairs, repeats=2, min_time=0.5)
-    numba.set_num_threads(threads)
-    inv_batch = [c for _, c in inv_pairs] * 4
-    t_inv_b = per_call(
-        lambda t, cs: D.dtw_batch(t, cs, invariant=True), [(inv_pairs[0][0], inv_batch)], repeats=2
-    ) / len(inv_batch)
-
     us = 1e6
     print(f"DTW benchmark  ({os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, "
           f"numba {numba.__version__})")
@@ -175,14 +187,7 @@ def main() -> None:
     print(f"  max |ours - tslearn|      = {diff_ts:.2e}")
     print(f"  max |ours - dtaidistance| = {diff_dd:.2e}  (dtaidistance ndim: sqrt of summed"
           " squared distances, same definition)")
-    print(f"invariant closed DTW, {INV_N} x {INV_M} (all {INV_M} shifts x 2 directions), "
-          f"{len(inv_pairs)} pairs")
-    print(f"  {'implementation':<36}{'ms/pair':>10}{'speedup':>12}")
-    print(f"  {'ours (Maes + pruning), 1 thread':<36}{t_inv * 1e3:>10.3f}{t_bf / t_inv:>11.1f}x")
-    print(f"  {f'ours dtw_batch, {threads} threads':<36}{t_inv_b * 1e3:>10.3f}"
-          f"{t_bf / t_inv_b:>11.1f}x")
-    print(f"  {'brute force (720 plain DPs)':<36}{t_bf * 1e3:>10.3f}{1.0:>11.1f}x")
-    print(f"  max |fast - brute force| = {diff_inv:.2e}")
+    bruteforce_rows(rng, threads)
     numba.set_num_threads(1)
     inv_target = smooth_curve(np.random.default_rng(2), INV_N)
     random_cands = np.stack([smooth_curve(rng, INV_M) for _ in range(16)])

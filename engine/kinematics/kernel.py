@@ -117,6 +117,93 @@ def _guess(p1, p2, g, j, k, lane):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _slide(params, i, t, a, pos, p1, p2, g, ok):
+    """OP_SLIDE of `_lane_step`: the RRRP slider pin t on the line through joint a, every lane."""
+    L = ok.shape[0]
+    for l in range(L):
+        # slider pin: on the line through joint a along u, at distance r from joint 1
+        rad, ux, uy = params[i, 0, l], params[i, 1, l], params[i, 2, l]
+        wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
+        proj = wx * ux + wy * uy
+        perp = ux * wy - uy * wx
+        h2 = rad * rad - perp * perp
+        h = np.sqrt(h2 if h2 > 0.0 else 0.0)
+        gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
+        f1, f2 = proj - h, proj + h
+        x1, y1 = pos[a, 0, l] + f1 * ux, pos[a, 1, l] + f1 * uy
+        x2, y2 = pos[a, 0, l] + f2 * ux, pos[a, 1, l] + f2 * uy
+        first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
+        pos[t, 0, l] = x1 if first else x2
+        pos[t, 1, l] = y1 if first else y2
+    for l in range(L):  # the circle meets the line, and the slider stays in its slot:
+        # its distance from joint a is unsigned (it may pass joint a and go on)
+        rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
+        wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
+        perp = ux * wy - uy * wx
+        along = (pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy
+        dist = abs(along) / el
+        ok[l] = ok[l] & (rad * rad >= perp * perp) & (dist >= RRRP_MIN) & (dist <= RRRP_MAX)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _slot(params, i, t, a, b, pos, p1, p2, g, ok):
+    """OP_SLOT of `_lane_step`: the RRPR slot through ground joint a and its block, every lane."""
+    L = ok.shape[0]
+    for l in range(L):
+        h, el = params[i, 0, l], params[i, 2, l]
+        qx, qy = params[i, 3, l], params[i, 4, l]
+        dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
+        d = np.sqrt(dx * dx + dy * dy)
+        # slot direction u with cross(u, d) = h: d/|d| turned by -beta, sin(beta) = h/d
+        sb = h / d
+        cb = np.sqrt(1.0 - sb * sb if sb * sb < 1.0 else 0.0)
+        ex, ey = dx / d, dy / d
+        gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
+        u1x, u1y = ex * cb + ey * sb, ey * cb - ex * sb
+        u2x, u2y = -ex * cb + ey * sb, -ey * cb - ex * sb
+        e1 = (pos[a, 0, l] + el * u1x - gx) ** 2 + (pos[a, 1, l] + el * u1y - gy) ** 2
+        e2 = (pos[a, 0, l] + el * u2x - gx) ** 2 + (pos[a, 1, l] + el * u2y - gy) ** 2
+        ux = u1x if e1 <= e2 else u2x
+        uy = u1y if e1 <= e2 else u2y
+        pos[t, 0, l], pos[t, 1, l] = pos[a, 0, l] + el * ux, pos[a, 1, l] + el * uy
+        pos[b, 0, l] = pos[1, 0, l] + qx * ux - qy * uy
+        pos[b, 1, l] = pos[1, 1, l] + qx * uy + qy * ux
+    for l in range(L):  # the slot reaches ground joint a, within the block's travel
+        h, s0, el = params[i, 0, l], params[i, 1, l], params[i, 2, l]
+        dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
+        ux, uy = (pos[t, 0, l] - pos[a, 0, l]) / el, (pos[t, 1, l] - pos[a, 1, l]) / el
+        slide = dx * ux + dy * uy
+        d2 = dx * dx + dy * dy
+        ok[l] = ok[l] & (d2 > 0.0) & (h * h <= d2) & (abs(slide - s0) <= RRPR_TRAVEL * el)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _block(block_joints, block_pairs, blen, scale, pos, p1, p2, g, ok):
+    """OP_BLOCK of `_lane_step`: the joints of a rigid loop solved together (`_solve_block`),
+    lane by lane."""
+    L = ok.shape[0]
+    n_int = pos.shape[0]
+    lp = np.empty((n_int, 2))
+    lg = np.empty((n_int, 2))
+    nv = 2 * block_joints.shape[0]
+    slot = np.empty(n_int, np.int64)
+    J = np.empty((nv, nv))
+    r = np.empty(nv)
+    for l in range(L):
+        if not ok[l]:
+            continue
+        for j in range(n_int):
+            for k in range(2):
+                lp[j, k] = pos[j, k, l]
+                lg[j, k] = _guess(p1, p2, g, j, k, l)
+        ok[l] = _solve_block(lp, lg, block_joints, block_pairs, blen[:, l], scale[l],
+                             slot, J, r)
+        for j in range(block_joints.shape[0]):
+            jj = block_joints[j]
+            pos[jj, 0, l], pos[jj, 1, l] = lp[jj, 0], lp[jj, 1]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign, scale,
                pos, p1, p2, have2, c, s, ok):
     """Place every joint of L mechanisms (lanes) at crank rotation (c, s) = (cos, sin).
@@ -166,76 +253,11 @@ def _lane_step(ops, params, block_joints, block_pairs, blen, triangles, tri_sign
                 q = ra * ra - rb * rb + d2
                 ok[l] = ok[l] & (4.0 * d2 * ra * ra >= q * q) & (d2 > 0.0)
         elif op == OP_SLIDE:
-            for l in range(L):
-                # slider pin: on the line through joint a along u, at distance r from joint 1
-                rad, ux, uy = params[i, 0, l], params[i, 1, l], params[i, 2, l]
-                wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
-                proj = wx * ux + wy * uy
-                perp = ux * wy - uy * wx
-                h2 = rad * rad - perp * perp
-                h = np.sqrt(h2 if h2 > 0.0 else 0.0)
-                gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
-                f1, f2 = proj - h, proj + h
-                x1, y1 = pos[a, 0, l] + f1 * ux, pos[a, 1, l] + f1 * uy
-                x2, y2 = pos[a, 0, l] + f2 * ux, pos[a, 1, l] + f2 * uy
-                first = (x1 - gx) ** 2 + (y1 - gy) ** 2 <= (x2 - gx) ** 2 + (y2 - gy) ** 2
-                pos[t, 0, l] = x1 if first else x2
-                pos[t, 1, l] = y1 if first else y2
-            for l in range(L):  # the circle meets the line, and the slider stays in its slot:
-                # its distance from joint a is unsigned (it may pass joint a and go on)
-                rad, ux, uy, el = params[i, 0, l], params[i, 1, l], params[i, 2, l], params[i, 3, l]
-                wx, wy = pos[1, 0, l] - pos[a, 0, l], pos[1, 1, l] - pos[a, 1, l]
-                perp = ux * wy - uy * wx
-                along = (pos[t, 0, l] - pos[a, 0, l]) * ux + (pos[t, 1, l] - pos[a, 1, l]) * uy
-                dist = abs(along) / el
-                ok[l] = ok[l] & (rad * rad >= perp * perp) & (dist >= RRRP_MIN) & (dist <= RRRP_MAX)
+            _slide(params, i, t, a, pos, p1, p2, g, ok)
         elif op == OP_SLOT:
-            for l in range(L):
-                h, el = params[i, 0, l], params[i, 2, l]
-                qx, qy = params[i, 3, l], params[i, 4, l]
-                dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
-                d = np.sqrt(dx * dx + dy * dy)
-                # slot direction u with cross(u, d) = h: d/|d| turned by -beta, sin(beta) = h/d
-                sb = h / d
-                cb = np.sqrt(1.0 - sb * sb if sb * sb < 1.0 else 0.0)
-                ex, ey = dx / d, dy / d
-                gx, gy = _guess(p1, p2, g, t, 0, l), _guess(p1, p2, g, t, 1, l)
-                u1x, u1y = ex * cb + ey * sb, ey * cb - ex * sb
-                u2x, u2y = -ex * cb + ey * sb, -ey * cb - ex * sb
-                e1 = (pos[a, 0, l] + el * u1x - gx) ** 2 + (pos[a, 1, l] + el * u1y - gy) ** 2
-                e2 = (pos[a, 0, l] + el * u2x - gx) ** 2 + (pos[a, 1, l] + el * u2y - gy) ** 2
-                ux = u1x if e1 <= e2 else u2x
-                uy = u1y if e1 <= e2 else u2y
-                pos[t, 0, l], pos[t, 1, l] = pos[a, 0, l] + el * ux, pos[a, 1, l] + el * uy
-                pos[b, 0, l] = pos[1, 0, l] + qx * ux - qy * uy
-                pos[b, 1, l] = pos[1, 1, l] + qx * uy + qy * ux
-            for l in range(L):  # the slot reaches ground joint a, within the block's travel
-                h, s0, el = params[i, 0, l], params[i, 1, l], params[i, 2, l]
-                dx, dy = pos[a, 0, l] - pos[1, 0, l], pos[a, 1, l] - pos[1, 1, l]
-                ux, uy = (pos[t, 0, l] - pos[a, 0, l]) / el, (pos[t, 1, l] - pos[a, 1, l]) / el
-                slide = dx * ux + dy * uy
-                d2 = dx * dx + dy * dy
-                ok[l] = ok[l] & (d2 > 0.0) & (h * h <= d2) & (abs(slide - s0) <= RRPR_TRAVEL * el)
+            _slot(params, i, t, a, b, pos, p1, p2, g, ok)
         elif op == OP_BLOCK:
-            n_int = pos.shape[0]
-            lp = np.empty((n_int, 2))
-            lg = np.empty((n_int, 2))
-            nv = 2 * block_joints.shape[0]
-            slot = np.empty(n_int, np.int64)
-            J = np.empty((nv, nv))
-            r = np.empty(nv)
-            for l in range(L):
-                if not ok[l]:
-                    continue
-                for j in range(n_int):
-                    for k in range(2):
-                        lp[j, k] = pos[j, k, l]
-                        lg[j, k] = _guess(p1, p2, g, j, k, l)
-                ok[l] = _solve_block(lp, lg, block_joints, block_pairs, blen[:, l], scale[l],
-                                     slot, J, r)
-                for j in range(block_joints.shape[0]):
-                    jj = block_joints[j]
-                    pos[jj, 0, l], pos[jj, 1, l] = lp[jj, 0], lp[jj, 1]
+            _block(block_joints, block_pairs, blen, scale, pos, p1, p2, g, ok)
     for q in range(triangles.shape[0]):
         i0, i1, i2 = triangles[q, 0], triangles[q, 1], triangles[q, 2]
         for l in range(L):

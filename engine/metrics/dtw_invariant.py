@@ -72,6 +72,26 @@ _PRUNE_SPAN = 8  # subtrees of at most this many pivot gaps are tried against a 
 _ROW_CELLS = 4000  # bands of fewer cells are swept by rows, wider ones by anti-diagonals
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _row_low(rows, cb, lo, hi, acc, nl):
+    """The smallest cost of any lane in columns lo..hi of the `_leaf_lanes` row at slot cb
+    (acc: (_LANES,) scratch; nl == _LANES, opaque to the full unroller)."""
+    NL = _LANES
+    for l in range(NL):
+        acc[l] = np.inf
+    for j in range(lo, hi + 1):
+        co = uint64(cb + (j + 1) * NL)
+        for l in range(nl):
+            ul = uint64(l)
+            v = rows[co + ul]
+            w = acc[ul]
+            acc[ul] = v if v < w else w
+    low = np.inf
+    for l in range(NL):
+        low = acc[l] if acc[l] < low else low
+    return low
+
+
 @njit(cache=True, nogil=True)
 def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
     """vals[k] for the shifts a < k < b (at most _LANES) at once, one SIMD lane per shift.
@@ -137,19 +157,7 @@ def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
                 ul = uint64(l)
                 rows[co + ul] = min3(rows[po + ul], rows[go + ul], rows[fo + ul]) + d
         if i % ABANDON_EVERY == 0 and i < n - 1:
-            for l in range(NL):
-                acc[l] = inf
-            for j in range(L[i], R[i] + 1):
-                co = uint64(cb + (j + 1) * NL)
-                for l in range(nl):
-                    ul = uint64(l)
-                    v = rows[co + ul]
-                    w = acc[ul]
-                    acc[ul] = v if v < w else w
-            low = inf
-            for l in range(NL):
-                low = acc[l] if acc[l] < low else low
-            if low > bound:
+            if _row_low(rows, cb, L[i], R[i], acc, nl) > bound:
                 for l in range(cnt):
                     vals[a + 1 + l] = inf
                 return
@@ -240,6 +248,54 @@ def _band_between(lo, hi, ua, ub, a, b, m, L, R):
     return cells
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work):
+    """The relaxed bound of the shifts a < k < b in their band L, R (`cells` cells) against
+    `best` (`engine.metrics.dtw_band.relaxed_bound`, swept by rows below _ROW_CELLS)."""
+    rows, diag, cov = work[2], work[3], work[5]
+    coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
+    if cells < _ROW_CELLS:
+        return relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
+    return relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _solve_pivot(tx, ty, cx2, cy2, rx, ry, ua, uk, ub, k, L, R, lo, hi, work):
+    """Squared DTW of pivot shift k = uk * G inside the band L, R of pivots ua < uk < ub
+    (narrowed here to shift k's columns); stores its optimal path, clamped between the
+    neighbours' (which keeps the stored paths ordered), as lo[uk], hi[uk]."""
+    n = tx.shape[0]
+    m = cx2.shape[0] // 2
+    buf, rbuf, base = work[0], work[1], work[4]
+    cells = 0
+    for i in range(n):
+        if L[i] < k:
+            L[i] = k
+        if R[i] > k + m - 1:
+            R[i] = k + m - 1
+        cells += R[i] - L[i] + 1
+    if cells < _ROW_CELLS:
+        v = band_rows(tx, ty, cx2, cy2, L, R, rbuf, base)
+        backtrack(rbuf, base, 1, L, R, lo[uk], hi[uk])
+    else:
+        v = band_dp(tx, ty, rx, ry, k, L, R, buf, base)
+        backtrack(buf, base, n + 2, L, R, lo[uk], hi[uk])
+    for i in range(n):
+        w = lo[uk, i]
+        if w < lo[ua, i]:
+            w = lo[ua, i]
+        if w > lo[ub, i]:
+            w = lo[ub, i]
+        lo[uk, i] = w
+        w = hi[uk, i]
+        if w < hi[ua, i]:
+            w = hi[ua, i]
+        if w > hi[ub, i]:
+            w = hi[ub, i]
+        hi[uk, i] = w
+    return v
+
+
 @njit(cache=True, nogil=True)
 def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m:
@@ -269,7 +325,7 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
     G = _LANES + 1
     cx2, cy2, rx, ry = _doubled(cx, cy)
     n_piv = lo.shape[0] - 1
-    buf, rbuf, rows, diag, base, cov = work
+    rows = work[2]
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
     vals[0] = v0
@@ -292,11 +348,7 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
         if prune and ua == 0 and ub == n_piv and lb0 > -np.inf:  # the whole cycle's, passed in
             lb = lb0
         elif prune and (ub - ua <= _PRUNE_SPAN or bound < v0 or only_bound):  # any span vs the other direction
-            coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
-            if cells < _ROW_CELLS:
-                lb = relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
-            else:
-                lb = relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
+            lb = _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work)
         if only_bound:
             return lb
         if lb > best:
@@ -311,34 +363,9 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
             continue
         uk = (ua + ub) // 2
         k = uk * G
-        cells = 0
-        for i in range(n):
-            if L[i] < k:
-                L[i] = k
-            if R[i] > k + m - 1:
-                R[i] = k + m - 1
-            cells += R[i] - L[i] + 1
-        if cells < _ROW_CELLS:
-            vals[k] = band_rows(tx, ty, cx2, cy2, L, R, rbuf, base)
-            backtrack(rbuf, base, 1, L, R, lo[uk], hi[uk])
-        else:
-            vals[k] = band_dp(tx, ty, rx, ry, k, L, R, buf, base)
-            backtrack(buf, base, n + 2, L, R, lo[uk], hi[uk])
+        vals[k] = _solve_pivot(tx, ty, cx2, cy2, rx, ry, ua, uk, ub, k, L, R, lo, hi, work)
         if vals[k] < best:
             best = vals[k]
-        for i in range(n):  # clamp between the neighbours: keeps the stored paths ordered
-            v = lo[uk, i]
-            if v < lo[ua, i]:
-                v = lo[ua, i]
-            if v > lo[ub, i]:
-                v = lo[ub, i]
-            lo[uk, i] = v
-            v = hi[uk, i]
-            if v < hi[ua, i]:
-                v = hi[ua, i]
-            if v > hi[ub, i]:
-                v = hi[ub, i]
-            hi[uk, i] = v
         # the more promising half (smaller value at its outer end) is popped first
         ea = vals[a]
         eb = vals[b] if b < m else vals[0]

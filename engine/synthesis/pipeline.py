@@ -140,11 +140,8 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     timings, dropped = {}, dict.fromkeys(DROP_REASONS, 0)
 
     t0 = time.perf_counter()
-    closed = is_closed(points)
+    closed, target, inp = _target_and_input(points)
     mode = dtw_mode or ("invariant" if closed else "plain")
-    with one_blas_thread():
-        target = read_only(target_points(points, 200, closed))
-        inp = prepare_curve(points, closed)
     timings["prepare"] = time.perf_counter() - t0
 
     say("generating")
@@ -184,6 +181,13 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
         timings["refine"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return dataclasses.replace(pool, timings=timings)
+
+
+def _target_and_input(points: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """(closed, the (200, 2) DTW target, the generator's input curve) of (m, 2) points."""
+    closed = is_closed(points)
+    with one_blas_thread():
+        return closed, read_only(target_points(points, 200, closed)), prepare_curve(points, closed)
 
 
 def _check_rest(dtw_mode, steps, refine) -> int:
