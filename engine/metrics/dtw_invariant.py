@@ -281,18 +281,8 @@ def _solve_pivot(tx, ty, cx2, cy2, rx, ry, ua, uk, ub, k, L, R, lo, hi, work):
         v = band_dp(tx, ty, rx, ry, k, L, R, buf, base)
         backtrack(buf, base, n + 2, L, R, lo[uk], hi[uk])
     for i in range(n):
-        w = lo[uk, i]
-        if w < lo[ua, i]:
-            w = lo[ua, i]
-        if w > lo[ub, i]:
-            w = lo[ub, i]
-        lo[uk, i] = w
-        w = hi[uk, i]
-        if w < hi[ua, i]:
-            w = hi[ua, i]
-        if w > hi[ub, i]:
-            w = hi[ub, i]
-        hi[uk, i] = w
+        lo[uk, i] = min(max(lo[uk, i], lo[ua, i]), lo[ub, i])
+        hi[uk, i] = min(max(hi[uk, i], hi[ua, i]), hi[ub, i])
     return v
 
 
