@@ -60,25 +60,17 @@ def test_no_private_names_across_modules():
     assert not bad, bad
 
 
-def _is_kernel(node) -> bool:
-    """A numba kernel (@njit / @njit(...)): kept whole, so that LLVM sees one loop."""
-    for d in node.decorator_list:
-        f = d.func if isinstance(d, ast.Call) else d
-        if getattr(f, "id", getattr(f, "attr", None)) == "njit":
-            return True
-    return False
-
-
 def test_modules_and_functions_are_small():
-    """No hand-written module over ~400 lines, no function over ~80 (numba kernels and the
-    generated kernels excepted)."""
+    """No hand-written module over ~400 lines, no function over ~80, in the engine, the TUI, the
+    tests and the benchmarks (the generated kernels excepted). A numba kernel splits into
+    `inline="always"` helpers, which numba inlines before LLVM sees the loop."""
     big = []
-    for path in HAND_WRITTEN:
+    for path in [*HAND_WRITTEN, *sorted((ROOT / "tests").glob("*.py")), *sorted((ROOT / "bench").glob("*.py"))]:
         text = path.read_text()
         if len(text.splitlines()) > MAX_MODULE_LINES:
             big.append(f"{path.relative_to(ROOT)}: {len(text.splitlines())} lines")
         for node in ast.walk(ast.parse(text)):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not _is_kernel(node):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1
                 if n > MAX_FUNCTION_LINES:
                     big.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {n} lines")
