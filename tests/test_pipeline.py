@@ -252,7 +252,7 @@ def test_fixed_type_and_plain_dtw(gen, curve):
     assert any(c.transmission_angle is not None for c in p.candidates)
 
 
-def test_refinement_screens_four_starts_per_refined_candidate(gen, curve):
+def test_refinement_screens_screen_starts_per_refined_candidate(gen, curve):
     from engine.synthesis.fidelity import SCREEN, refine_order, refine_top
 
     pool = synthesize(curve, strategy="affine", generator=gen, seed=0)

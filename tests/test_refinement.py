@@ -125,4 +125,3 @@ def test_refine_rejects_bad_input():
         refine("RRRR", CRANK_ROCKER[:4], target, invariant=False)
     with pytest.raises(ValueError):
         refine("RRRR", CRANK_ROCKER, target, invariant=False, dtw_range=(0.0, -1.0))
-

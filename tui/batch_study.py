@@ -6,6 +6,7 @@ user mistake prints one line on stderr and returns ExitCode.USAGE.
 
 from __future__ import annotations
 
+import math
 import sys
 
 from tui.batch import ExitCode, fail, retrieval_generator
@@ -15,8 +16,6 @@ __all__ = ["evaluate", "print_study", "train"]
 
 def evaluate(args) -> int:
     """`smoothsynth evaluate`: the study (or one sample's figures) with a progress bar."""
-    import math
-
     if not (math.isfinite(args.alpha) and 0.0 <= args.alpha <= 1.0):
         return fail(f"--alpha must lie in [0, 1], got {args.alpha:g}")
     strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]

@@ -57,6 +57,7 @@ def score_curve(pool, settings=SETTINGS) -> list[dict]:
 
 def tune(n: int = 48, settings=SETTINGS, generator=None, progress=None) -> dict:
     """Score every setting on n tuning curves; the record to write."""
+    from engine.evaluation.samples import target_of
     from engine.model import make_valset
     from engine.options import DEFAULT_GENERATOR
     from engine.synthesis.pipeline import synthesize
@@ -66,8 +67,7 @@ def tune(n: int = 48, settings=SETTINGS, generator=None, progress=None) -> dict:
     rows = [[] for _ in settings]
     t0 = time.perf_counter()
     for i in range(n):
-        curve = split["curve"][i, : int(split["n_valid"][i])].astype(np.float64)
-        pool = synthesize(curve, strategy="combined", generator=generator, preset="curve",
+        pool = synthesize(target_of(split, i), strategy="combined", generator=generator, preset="curve",
                           dtw_mode="plain", seed=i)
         if not pool.candidates:
             continue
