@@ -40,13 +40,35 @@ def gen(cache_dir):
     return g
 
 
-def _brute(g, q, closed, t=-1):
-    """Indices of entries with that closed flag (and type) sorted by distance, and distances."""
-    d = np.sqrt(((g.ctrl.astype(np.float64) - np.asarray(q, np.float64).reshape(1, -1)) ** 2).sum(1))
+def _brute(g, q, closed, t=-1, keep=80):
+    """Entries with that closed flag (and type) sorted by distance after their best turn within
+    +-SECTOR_DEG, found numerically: every entry on a grid of 721 angles, then scipy's bounded
+    scalar minimizer on the `keep` best (and both ends of the sector), the distance from the explicitly turned points.
+    Returns (indices, distances, turns) of those, sorted."""
+    from scipy.optimize import minimize_scalar
+
+    q = np.asarray(q, np.float64).reshape(64, 2)
     ok = (g.closed == closed) & ((g.type_idx == t) if t >= 0 else True)
     idx = np.flatnonzero(ok)
-    order = np.lexsort((idx, d[idx]))
-    return idx[order], d[idx][order]
+    x = g.ctrl[idx].astype(np.float64).reshape(-1, 64, 2)
+    phi = math.radians(rt.SECTOR_DEG)
+    grid = np.linspace(-phi, phi, 721)
+    a = np.einsum("kpd,pd->k", x, q)
+    b = np.einsum("kp,p->k", x[..., 0], q[:, 1]) - np.einsum("kp,p->k", x[..., 1], q[:, 0])
+    f = -(a[:, None] * np.cos(grid) + b[:, None] * np.sin(grid))  # |R x - q|^2 less constants
+    near = np.argsort(f.min(1), kind="stable")[:keep]
+
+    def dist(p, ang):
+        c, s_ = math.cos(ang), math.sin(ang)
+        return float(np.sqrt(((p @ np.array([[c, s_], [-s_, c]]) - q) ** 2).sum()))
+
+    res = [minimize_scalar(lambda ang, p=x[k]: dist(p, ang), bounds=(-phi, phi), method="bounded",
+                           options={"xatol": 1e-12}) for k in near]
+    ends = [min((dist(x[k], e), e) for e in (-phi, phi)) for k in near]  # a clamped optimum
+    d = np.array([min(r.fun, e[0]) for r, e in zip(res, ends)])
+    ang = np.array([r.x if r.fun <= e[0] else e[1] for r, e in zip(res, ends)])
+    order = np.lexsort((idx[near], d))
+    return idx[near][order], d[order], ang[order]
 
 
 def _q(g, i):
@@ -133,12 +155,55 @@ def test_own_control_points_return_the_entry_first(gen):
     assert np.array_equal(j, gen.joints[sel].astype(np.float64), equal_nan=True)
 
 
+def test_best_turn_against_a_scan_and_the_fused_kernel():
+    """best_turn's value and angle are the largest a cos t + b sin t over the sector on a
+    dense scan of t (every quadrant of (a, b)); turned_distances (float32) equals
+    sq - 2 s from it."""
+    from engine.synthesis.turning import best_turn, turned_distances
+
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(2, 400)) * rng.uniform(0.1, 10.0, size=400)
+    s, t = best_turn(a, b)
+    phi = math.radians(rt.SECTOR_DEG)
+    scan = np.linspace(-phi, phi, 20001)
+    f = a[:, None] * np.cos(scan) + b[:, None] * np.sin(scan)
+    assert np.all(np.abs(t) <= phi + 1e-15)
+    assert np.allclose(s, f.max(1), rtol=1e-7, atol=1e-9)
+    assert np.allclose(a * np.cos(t) + b * np.sin(t), s, rtol=1e-12, atol=1e-12)
+    sq = rng.uniform(0.0, 50.0, size=400)
+    out = np.empty((1, 400), np.float32)
+    turned_distances(a[None].astype(np.float32), b[None].astype(np.float32), sq.astype(np.float32), out)
+    assert np.allclose(out[0], sq - 2.0 * s, rtol=1e-5, atol=1e-4)
+
+
+def test_a_turned_entry_is_found_and_decoded_turned(gen):
+    """An entry turned by up to SECTOR_DEG comes back first at distance ~0, with its joints
+    turned the same way; turned further, it is not at distance ~0."""
+    i = 321
+    p = gen.ctrl[i].astype(np.float64).reshape(64, 2)
+    n_j = tk.N_JOINTS[gen.type_idx[i]]
+    for deg in (-22.0, -7.5, 3.0, 15.0):
+        a = math.radians(deg)
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        q = (p @ rot.T)[None]
+        idx, d = gen.neighbours(q, [gen.closed[i]], 1, temperature=0)
+        assert idx[0] == i and d[0] < 1e-9
+        _, t, j = gen.decode(q, [gen.closed[i]], 1, temperature=0)
+        want = gen.joints[i, :n_j].astype(np.float64) @ rot.T
+        assert t[0] == gen.type_idx[i] and np.allclose(j[0, :n_j], want, atol=1e-9)
+        assert np.isnan(j[0, n_j:]).all()
+    a = math.radians(60.0)
+    q = (p @ np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]).T)[None]
+    _, d = gen.neighbours(q, [gen.closed[i]], 1, temperature=0)
+    assert d[0] > 1e-3
+
+
 def test_rows_are_the_nearest_in_order_and_same_closed_flag(gen):
     q = _q(gen, 11) + 0.05  # not an entry
     for closed in (True, False):
         idx, d = gen.neighbours(q, [closed], 12, temperature=0)
-        want, wd = _brute(gen, q, closed)
-        assert np.array_equal(idx, want[:12]) and np.allclose(d, wd[:12], rtol=1e-12, atol=1e-12)
+        want, wd, _ = _brute(gen, q, closed)
+        assert np.array_equal(idx, want[:12]) and np.allclose(d, wd[:12], rtol=1e-9, atol=1e-9)
         assert np.all(gen.closed[idx] == closed)
 
 
@@ -191,24 +256,31 @@ def test_type_prefix_restricts_the_type(gen):
 def test_crank_prefix_picks_the_nearest_crank_among_the_shortlist(gen):
     q = _q(gen, 77) + 0.05
     closed = bool(gen.closed[77])
-    near = _brute(gen, q, closed)[0][:rt.CRANK_POOL]
+    near, _, ang = _brute(gen, q, closed)
+    near, ang = near[:rt.CRANK_POOL], ang[:rt.CRANK_POOL]
+    c, s = np.cos(ang), np.sin(ang)  # the cranks as the turned entries have them
+    crank = np.column_stack([c * gen.crank[near, 0] - s * gen.crank[near, 1],
+                             s * gen.crank[near, 0] + c * gen.crank[near, 1]])
     for r, theta in ((0.25, 0.0), (1.0, math.pi / 2), (2.0, 5.0)):
         bins = crank_bins(r, theta)
         idx, _ = gen.neighbours(q, [closed], 1, temperature=0, crank_prefix=bins)
-        e = np.hypot(*(gen.crank[near] - tk.bin_centre(bins)).T)
+        e = np.hypot(*(crank - tk.bin_centre(bins)).T)
         assert idx[0] in near and idx[0] == near[np.argmin(e)]
-        tok, _, _ = gen.decode(q, [closed], 1, temperature=0, crank_prefix=bins)
-        assert np.array_equal(tok[0], gen.tokens[idx[0]])  # soft: the crank bins as stored
+        tok, _, j = gen.decode(q, [closed], 1, temperature=0, crank_prefix=bins)
+        k = int(np.flatnonzero(near == idx[0])[0])  # soft: the turned entry's crank bins
+        assert np.allclose(j[0, 1] - j[0, 0], crank[k], atol=1e-6)
+        assert np.array_equal(tok[0, 2:4], tk.to_bin(j[0, 1] - j[0, 0]) + tk.COORD_OFFSET)
     # one coordinate given, the other free
     bins = np.array([tk.to_bin(0.5), -1])
     idx, _ = gen.neighbours(q, [closed], 1, temperature=0, crank_prefix=bins)
-    assert idx[0] == near[np.argmin(np.abs(gen.crank[near, 0] - tk.bin_centre(bins[0])))]
+    assert idx[0] == near[np.argmin(np.abs(crank[:, 0] - tk.bin_centre(bins[0])))]
     # many prefixes for one curve (the crank grid): distinct rows, each better than a random pick
     grid = np.array([crank_bins(r, a) for r in (0.25, 0.5, 1.0, 2.0) for a in np.radians(range(0, 360, 45))])
     idx, _ = gen.neighbours(q, [closed], len(grid), temperature=1.0, crank_prefix=grid, seed=0)
     assert len(set(idx.tolist())) == len(grid)
-    e = np.hypot(*(gen.crank[idx] - tk.bin_centre(grid)).T)
-    e_any = np.hypot(*(gen.crank[near][None] - tk.bin_centre(grid)[:, None]).transpose(2, 0, 1)).mean(1)
+    _, _, j = gen.decode(q, [closed], len(grid), temperature=1.0, crank_prefix=grid, seed=0)
+    e = np.hypot(*(j[:, 1] - j[:, 0] - tk.bin_centre(grid)).T)
+    e_any = np.hypot(*(crank[None] - tk.bin_centre(grid)[:, None]).transpose(2, 0, 1)).mean(1)
     assert np.mean(e) < np.mean(e_any)
 
 

@@ -20,13 +20,18 @@ file that fails to load or validate (wrong version, seed, size, shapes, dtypes, 
 rebuilt and replaced. The default database (200,000 entries) is a 72 MB file; its build and
 load times: `python bench/bench_pipeline.py` and the README.
 
-Query features: the 64 canonical control points flattened (128 values), Euclidean distance,
-only among entries with the query's closed flag. The distances are computed brute force
-(``|x|^2 - 2 q.x`` as one float32 matrix product per group of queries), the shortlist
-re-ranked with exact float64 differences (an entry's own control points are at distance 0).
+Query features: the 64 canonical control points flattened (128 values), only among entries
+with the query's closed flag, compared up to a turn: an entry's distance is the Euclidean one
+after the rotation about the canonical origin, within +-SECTOR_DEG (22.5 degrees, half the
+affine grid's 45-degree step), that brings it closest to the query (closed form: with
+a = x.q and b = x.q_perp, the best angle is atan2(b, a), clamped to the sector). So the
+affine grid's eight rotated queries tile every orientation: an entry counts at its best
+orientation for one of them, instead of only at the query's own. decode returns the joints
+turned by that rotation (tokens re-encoded from them). The distances are computed brute force
+(a and b as float32 matrix products per group of queries), the shortlist re-ranked with exact
+float64 differences of the turned entries (an entry's own control points are at distance 0).
 Like the model, the features are those of the canonical frame (centroid and rms radius
-normalized, not orientation, start point or direction): affine sampling rotates the query,
-and the 56 placements of the affine grid are 56 different queries.
+normalized, not start point or direction).
 
 Rows (`decode`, `neighbours`): rows are curve-major, as for the model (curve c owns n[c]
 consecutive rows). Within a curve, rows are taken in order and each takes an entry that no
@@ -44,14 +49,16 @@ not-yet-taken entries of its slice:
   when the database holds no entry of the type).
 - crank_prefix (bins (2,), or (R, 2) per row, -1 free per coordinate; `crank_bins`): the
   window is the CRANK_POOL = 64 nearest not-yet-taken entries, and the row takes the one
-  whose crank vector (joint 1 - joint 0, canonical, exact) is nearest the prefix's bin
-  centres (over the given coordinates; ties: the nearer curve); T > 0 samples among the
-  top_k of the window by crank distance e, weights exp(-e / (T e_min)). The returned tokens
-  keep the crank bins as stored: the prefix is soft here (a preference among close curves),
-  as the paper describes prefix conditioning, where the model decodes it literally.
+  whose crank vector (joint 1 - joint 0, canonical, exact, of the entry turned to match) is
+  nearest the prefix's bin centres (over the given coordinates; ties: the nearer curve);
+  T > 0 samples among the top_k of the window by crank distance e, weights
+  exp(-e / (T e_min)). The returned tokens keep the entry's own crank bins: the prefix is soft
+  here (a preference among close curves), as the paper describes prefix conditioning, where
+  the model decodes it literally.
 
-decode returns the stored tokens (R, 19) int64, type_idx (R,) int64 and the exact joints
-(R, 8, 2) float64 (the tokens are their quantization), NaN past each type's joint count.
+decode returns tokens (R, 19) int64, type_idx (R,) int64 and the exact joints (R, 8, 2)
+float64 of the turned entries (the tokens are their quantization), NaN past each type's
+joint count.
 This module imports neither torch nor rich; `progress(done, total)` reports the build.
 """
 
@@ -69,8 +76,9 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
+from engine.synthesis.turning import SECTOR_DEG, best_turn, perp, turn_points, turned_distances
 
-__all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
+__all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SECTOR_DEG", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
 
 VERSION = 2  # raised whenever the entries change (simulator, sampler): stale caches rebuild
@@ -80,7 +88,7 @@ DEFAULT_N = 200_000
 CHUNK = 4096
 DEFAULT_TOP_K = 8
 CRANK_POOL = 64
-QUERY_BLOCK = 256  # queries per distance matrix (bounds memory: 256 x N float32)
+QUERY_BLOCK = 64  # queries per distance matrix (bounds memory: a few 64 x N float32)
 _MIN_SCALE = 1e-12
 
 # name -> (dtype, shape past N) of the stored arrays
@@ -265,8 +273,8 @@ class RetrievalGenerator:
         return lo, hi
 
     def _shortlists(self, queries: np.ndarray, keys: list, sizes: list):
-        """Per query: (entry indices, exact distances) of its sizes[q] nearest in its slice,
-        sorted by (distance, index)."""
+        """Per query: (entry indices, exact distances, turns) of its sizes[q] nearest in its
+        slice up to a turn (module doc), sorted by (distance, index)."""
         out = [None] * len(queries)
         by_slice: dict[tuple[int, int], list[int]] = {}
         for q, key in enumerate(keys):
@@ -276,15 +284,18 @@ class RetrievalGenerator:
             for b in range(0, len(qs), QUERY_BLOCK):
                 block = qs[b:b + QUERY_BLOCK]
                 q32 = queries[block].astype(np.float32)
-                approx = sq[None, :] - 2.0 * (q32 @ x.T)  # |x - q|^2 - |q|^2
+                approx = np.empty((len(block), hi - lo), np.float32)  # |R x - q|^2 - |q|^2
+                turned_distances(q32 @ x.T, perp(q32) @ x.T, sq, approx)
                 for r, q in enumerate(block):
                     k = min(sizes[q], hi - lo)
                     part = (np.argpartition(approx[r], k - 1)[:k] if k < hi - lo
                             else np.arange(hi - lo))
-                    diff = x[part].astype(np.float64) - queries[q][None, :]
+                    xs = x[part].astype(np.float64)
+                    _, turn = best_turn(xs @ queries[q], xs @ perp(queries[q]))
+                    diff = turn_points(xs.reshape(-1, 64, 2), turn).reshape(len(part), -1) - queries[q][None, :]
                     d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
                     order = np.lexsort((part, d))
-                    out[q] = (part[order] + lo, d[order])
+                    out[q] = (part[order] + lo, d[order], turn[order])
         return out
 
     def neighbours(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 0.0,
@@ -292,6 +303,12 @@ class RetrievalGenerator:
                    seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The database entries `decode` returns: (index (R,) int64, feature distance (R,)
         float64) per row; arguments as decode's (module doc), temperature 0 by default."""
+        index, dist, _ = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
+                                    type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
+        return index, dist
+
+    def _pick(self, ctrl, closed, n, *, temperature, top_k, type_prefix, crank_prefix, seed):
+        """`neighbours` and each row's turn (R,) radians (module doc)."""
         if temperature < 0:
             raise ValueError("temperature must be >= 0")
         if top_k is not None and top_k < 0:
@@ -329,6 +346,7 @@ class RetrievalGenerator:
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)
         dist = np.zeros(n_rows)
+        turns = np.zeros(n_rows)
         row_group = {}
         for g, (_closed, g_rows) in enumerate(groups):
             for r in g_rows:
@@ -337,7 +355,7 @@ class RetrievalGenerator:
         for r in range(n_rows):  # row order: deterministic
             g = row_group[r]
             c = groups[g][0]
-            idx, d = shortlists[g]
+            idx, d, turn = shortlists[g]
             used = taken.setdefault(c, set())
             free = np.array([i not in used for i in idx.tolist()], bool)
             if not free.any():  # the slice ran out: entries repeat
@@ -348,7 +366,8 @@ class RetrievalGenerator:
             if crank_row:
                 avail = avail[:CRANK_POOL]
                 given = cp[r] >= 0
-                e = np.sqrt(np.sum((self.crank[idx[avail]][:, given] - want[r][given]) ** 2, axis=1))
+                crank = turn_points(self.crank[idx[avail]], turn[avail])  # as the turned entry has it
+                e = np.sqrt(np.sum((crank[:, given] - want[r][given]) ** 2, axis=1))
                 order = np.lexsort((avail, e))  # by crank distance, then curve distance
                 avail, cost = avail[order], e[order]
             else:
@@ -364,7 +383,8 @@ class RetrievalGenerator:
             used.add(int(idx[pick]))
             index[r] = idx[pick]
             dist[r] = d[pick]
-        return index, dist
+            turns[r] = turn[pick]
+        return index, dist, turns
 
     def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float | None = None,
                top_k: int | None = None, type_prefix=None, crank_prefix=None,
@@ -372,11 +392,17 @@ class RetrievalGenerator:
         """`Generator.decode`'s contract by retrieval (module doc); temperature None: 1.0.
 
         ctrl: (C, 64, 2) canonical control points; closed (C,); n per curve (int or (C,)).
-        Returns the stored tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical
-        joints (R, 8, 2) float64, NaN past each type's joint count.
+        Returns tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical joints
+        (R, 8, 2) float64 of the entries turned to match (NaN past each type's joint count);
+        the tokens quantize those joints (an untouched entry's are the stored ones).
         """
         temperature = 1.0 if temperature is None else temperature
-        index, _ = self.neighbours(ctrl, closed, n, temperature=temperature, top_k=top_k,
-                                   type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
-        return (self.tokens[index].copy(), self.type_idx[index].copy(),
-                self.joints[index].astype(np.float64))
+        index, _, turns = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
+                                     type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
+        type_idx = self.type_idx[index].copy()
+        joints = turn_points(self.joints[index].astype(np.float64), turns)
+        toks = self.tokens[index].copy()
+        moved = turns != 0.0
+        if moved.any():
+            toks[moved] = tokens.encode_batch(type_idx[moved], joints[moved])
+        return toks, type_idx, joints

@@ -1,0 +1,61 @@
+"""Turning planar point sets about the origin to match another: the closed-form best rotation
+within a sector, used by the retrieval generator (`engine.synthesis.retrieval`) to compare an
+entry's control points with a query up to a turn.
+
+For flattened points x, q (128 values: x0, y0, x1, y1, ...), |R(t) x - q|^2 = |x|^2 + |q|^2 -
+2 (a cos t + b sin t) with a = x.q and b = x.perp(q); its minimum over |t| <= SECTOR_DEG is at
+t = atan2(b, a) when that lies in the sector, else at the nearer end (`best_turn`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["SECTOR_DEG", "best_turn", "perp", "turn_points", "turned_distances"]
+
+SECTOR_DEG = 22.5  # half the affine grid's 45-degree rotation step: its 8 rotations tile every turn
+
+
+def best_turn(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(s, t): the largest a cos t + b sin t over |t| <= SECTOR_DEG, and that t (radians),
+    elementwise (a = x.q, b = x.perp(q), any equal shapes): R(t) x is then closest to q."""
+    phi = math.radians(SECTOR_DEG)
+    inside = (a > 0) & (np.abs(b) <= a * math.tan(phi))
+    s = np.where(inside, np.hypot(a, b), a * math.cos(phi) + np.abs(b) * math.sin(phi))
+    return s, np.where(inside, np.arctan2(b, a), np.sign(b) * phi)
+
+
+@njit(cache=True, nogil=True)
+def turned_distances(a, b, sq, out):
+    """out[q, e] = sq[e] - 2 s[q, e], s as `best_turn`'s for a = A[q, e], b = B[q, e]:
+    |R x_e - q|^2 - |q|^2 at the entry's best turn, for a float32 distance matrix (one fused
+    pass; `best_turn` gives the angles of a shortlist). a, b, out: (Q, N); sq: (N,)."""
+    phi = np.pi * SECTOR_DEG / 180.0
+    c = np.float32(np.cos(phi))
+    s = np.float32(np.sin(phi))
+    t = np.float32(np.tan(phi))
+    two = np.float32(2.0)
+    for q in range(a.shape[0]):
+        for e in range(a.shape[1]):
+            x = a[q, e]
+            y = abs(b[q, e])
+            v = np.sqrt(x * x + y * y) if y <= x * t else x * c + y * s
+            out[q, e] = sq[e] - two * v
+
+
+def perp(q: np.ndarray) -> np.ndarray:
+    """(..., 128) flattened points (x, y) -> (y, -x) per point: b = x.q_perp (`best_turn`)."""
+    p = np.empty_like(q)
+    p[..., 0::2] = q[..., 1::2]
+    p[..., 1::2] = -q[..., 0::2]
+    return p
+
+
+def turn_points(p: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Points (k, ..., 2) each turned by its angle (k,) about the origin (NaN stays NaN)."""
+    c = np.cos(angle).reshape((-1,) + (1,) * (p.ndim - 2))
+    s = np.sin(angle).reshape(c.shape)
+    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
