@@ -19,6 +19,7 @@ import engine
 from engine.model import tokens as tk
 from engine.model.generator import crank_bins
 from engine.synthesis import retrieval as rt
+from engine.synthesis.turning import SECTOR_DEG
 from tui.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +52,7 @@ def _brute(g, q, closed, t=-1, keep=80):
     ok = (g.closed == closed) & ((g.type_idx == t) if t >= 0 else True)
     idx = np.flatnonzero(ok)
     x = g.ctrl[idx].astype(np.float64).reshape(-1, 64, 2)
-    phi = math.radians(rt.SECTOR_DEG)
+    phi = math.radians(SECTOR_DEG)
     grid = np.linspace(-phi, phi, 721)
     a = np.einsum("kpd,pd->k", x, q)
     b = np.einsum("kp,p->k", x[..., 0], q[:, 1]) - np.einsum("kp,p->k", x[..., 1], q[:, 0])
@@ -164,7 +165,7 @@ def test_best_turn_against_a_scan_and_the_fused_kernel():
     rng = np.random.default_rng(4)
     a, b = rng.normal(size=(2, 400)) * rng.uniform(0.1, 10.0, size=400)
     s, t = best_turn(a, b)
-    phi = math.radians(rt.SECTOR_DEG)
+    phi = math.radians(SECTOR_DEG)
     scan = np.linspace(-phi, phi, 20001)
     f = a[:, None] * np.cos(scan) + b[:, None] * np.sin(scan)
     assert np.all(np.abs(t) <= phi + 1e-15)

@@ -22,8 +22,9 @@ load times: `python bench/bench_pipeline.py` and the README.
 
 Query features: the 64 canonical control points flattened (128 values), only among entries
 with the query's closed flag, compared up to a turn: an entry's distance is the Euclidean one
-after the rotation about the canonical origin, within +-SECTOR_DEG (22.5 degrees, half the
-affine grid's 45-degree step), that brings it closest to the query (closed form: with
+after the rotation about the canonical origin, within +-SECTOR_DEG
+(`engine.synthesis.turning`: 22.5 degrees, half the affine grid's 45-degree step), that
+brings it closest to the query (closed form: with
 a = x.q and b = x.q_perp, the best angle is atan2(b, a), clamped to the sector). So the
 affine grid's eight rotated queries tile every orientation: an entry counts at its best
 orientation for one of them, instead of only at the query's own. decode returns the joints
@@ -76,9 +77,9 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.turning import SECTOR_DEG, best_turn, perp, turn_points, turned_distances
+from engine.synthesis.turning import best_turn, perp, turn_points, turned_distances
 
-__all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SECTOR_DEG", "SEED", "VERSION",
+__all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
 
 VERSION = 2  # raised whenever the entries change (simulator, sampler): stale caches rebuild
@@ -276,6 +277,7 @@ class RetrievalGenerator:
         """Per query: (entry indices, exact distances, turns) of its sizes[q] nearest in its
         slice up to a turn (module doc), sorted by (distance, index)."""
         out = [None] * len(queries)
+        perps = perp(queries)  # b = x.perp(q) (`engine.synthesis.turning`)
         by_slice: dict[tuple[int, int], list[int]] = {}
         for q, key in enumerate(keys):
             by_slice.setdefault(key, []).append(q)
@@ -285,13 +287,13 @@ class RetrievalGenerator:
                 block = qs[b:b + QUERY_BLOCK]
                 q32 = queries[block].astype(np.float32)
                 approx = np.empty((len(block), hi - lo), np.float32)  # |R x - q|^2 - |q|^2
-                turned_distances(q32 @ x.T, perp(q32) @ x.T, sq, approx)
+                turned_distances(q32 @ x.T, perps[block].astype(np.float32) @ x.T, sq, approx)
                 for r, q in enumerate(block):
                     k = min(sizes[q], hi - lo)
                     part = (np.argpartition(approx[r], k - 1)[:k] if k < hi - lo
                             else np.arange(hi - lo))
                     xs = x[part].astype(np.float64)
-                    _, turn = best_turn(xs @ queries[q], xs @ perp(queries[q]))
+                    _, turn = best_turn(xs @ queries[q], xs @ perps[q])
                     diff = turn_points(xs.reshape(-1, 64, 2), turn).reshape(len(part), -1) - queries[q][None, :]
                     d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
                     order = np.lexsort((part, d))

@@ -4,7 +4,8 @@ entry's control points with a query up to a turn.
 
 For flattened points x, q (128 values: x0, y0, x1, y1, ...), |R(t) x - q|^2 = |x|^2 + |q|^2 -
 2 (a cos t + b sin t) with a = x.q and b = x.perp(q); its minimum over |t| <= SECTOR_DEG is at
-t = atan2(b, a) when that lies in the sector, else at the nearer end (`best_turn`).
+t = atan2(b, a) when that lies in the sector, else at the nearer end (`best_turn`). The
+sector test |b| <= a tan(SECTOR_DEG) holds for sectors up to 90 degrees only.
 """
 
 from __future__ import annotations
