@@ -176,6 +176,7 @@ def test_strategy_key_cycles_and_runs_the_worker():
 
     async def scenario(app, pilot, notes):
         await pilot.press("s")
+        await pilot.pause()  # the key's action has run (press only waits for idle)
         busy = (app.running, app.screen.query_one("#busy").display)
         await settle(app, pilot)
         dense = (app.strategy, app.pool.strategy, len(app.pool) + sum(app.pool.dropped.values()))
