@@ -119,7 +119,7 @@ def test_combined_pool(pool, curve):
 def test_other_strategies_open_curve(gen, strategy):
     p = synthesize(OPEN_CURVE, strategy=strategy, generator=gen, seed=1)
     _check_bookkeeping(p, strategy)
-    assert p.dtw_mode == "plain" and not p.target_closed  # open target: plain DTW
+    assert p.dtw_mode == "invariant" and not p.target_closed  # open targets too: either direction
 
 
 class _Corrupting(Generator):
@@ -155,7 +155,7 @@ def test_affine_rows_are_mapped_back(raw_pool, gen, curve):
     back, tau = R^T (tau~ - t)."""
     inp = prepare_curve(curve)
     grid = sampling.grid("combined")
-    _, type_idx, joints = _decode_grid(gen, inp, grid, None, None, None, 0)  # the pipeline's call (defaults)
+    _, type_idx, joints = _decode_grid(gen, inp, grid, None, None, None, 0, True)  # the pipeline's call (defaults)
     checked, pool = 0, raw_pool
     for c in pool.candidates:
         gp = grid[c.id]
@@ -366,7 +366,7 @@ def test_cli_json_to_stdout_only(model_file, capsys):
     c = data["candidates"][0]
     assert c["selected"] and c["pareto"] and c["strategy"] in ("crank", "refined")
     assert c["params"]["crank_r"] > 0 and (c["parent"] is not None) == (c["strategy"] == "refined")
-    assert data["weights"]["w_c"] == 0.7 and data["dtw_mode"] == "plain"
+    assert data["weights"]["w_c"] == 0.7 and data["dtw_mode"] == "invariant"
     assert set(c) >= {"id", "strategy", "params", "type", "joints", "dsl", "closed", "trajectory",
                       "dtw", "l_smooth", "cv_s", "j_hat", "score", "pareto", "selected"}
 

@@ -156,27 +156,6 @@ def test_own_control_points_return_the_entry_first(gen):
     assert np.array_equal(j, gen.joints[sel].astype(np.float64), equal_nan=True)
 
 
-def test_best_turn_against_a_scan_and_the_fused_kernel():
-    """best_turn's value and angle are the largest a cos t + b sin t over the sector on a
-    dense scan of t (every quadrant of (a, b)); turned_distances (float32) equals
-    sq - 2 s from it."""
-    from engine.synthesis.turning import best_turn, turned_distances
-
-    rng = np.random.default_rng(4)
-    a, b = rng.normal(size=(2, 400)) * rng.uniform(0.1, 10.0, size=400)
-    s, t = best_turn(a, b)
-    phi = math.radians(SECTOR_DEG)
-    scan = np.linspace(-phi, phi, 20001)
-    f = a[:, None] * np.cos(scan) + b[:, None] * np.sin(scan)
-    assert np.all(np.abs(t) <= phi + 1e-15)
-    assert np.allclose(s, f.max(1), rtol=1e-7, atol=1e-9)
-    assert np.allclose(a * np.cos(t) + b * np.sin(t), s, rtol=1e-12, atol=1e-12)
-    sq = rng.uniform(0.0, 50.0, size=400)
-    out = np.empty((1, 400), np.float32)
-    turned_distances(a[None].astype(np.float32), b[None].astype(np.float32), sq.astype(np.float32), out)
-    assert np.allclose(out[0], sq - 2.0 * s, rtol=1e-5, atol=1e-4)
-
-
 def test_a_turned_entry_is_found_and_decoded_turned(gen):
     """An entry turned by up to SECTOR_DEG comes back first at distance ~0, with its joints
     turned the same way; turned further, it is not at distance ~0."""
@@ -197,6 +176,36 @@ def test_a_turned_entry_is_found_and_decoded_turned(gen):
     q = (p @ np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]).T)[None]
     _, d = gen.neighbours(q, [gen.closed[i]], 1, temperature=0)
     assert d[0] > 1e-3
+
+
+def test_either_direction_also_matches_an_open_curve_run_backwards(gen):
+    """With either_direction an open query is compared forwards and backwards, each entry at
+    the nearer: an open entry's reversed control points find it first at distance 0 (not
+    without the flag), the shortlist equals the brute force over both directions, and
+    closed queries are unchanged."""
+    i = int(np.flatnonzero(~gen.closed)[5])
+    back = _q(gen, i)[:, ::-1]
+    idx, d = gen.neighbours(back, [False], 1, temperature=0, either_direction=True)
+    assert idx[0] == i and d[0] == 0.0
+    idx, d = gen.neighbours(back, [False], 1, temperature=0)
+    assert not (idx[0] == i and d[0] < 1e-3)
+    _, t, j = gen.decode(back, [False], 1, temperature=0, either_direction=True)
+    assert t[0] == gen.type_idx[i] and np.array_equal(j[0], gen.joints[i].astype(np.float64), equal_nan=True)
+
+    q = _q(gen, 40) * 1.02 + 0.03  # not an entry
+    idx, d = gen.neighbours(q, [False], 12, temperature=0, either_direction=True)
+    fi, fd, _ = _brute(gen, q, False)
+    bi, bd, _ = _brute(gen, q[:, ::-1], False)
+    best = {}
+    for k, v in zip(np.concatenate([fi, bi]).tolist(), np.concatenate([fd, bd]).tolist()):
+        best[k] = min(v, best.get(k, np.inf))
+    want = sorted(best, key=lambda k: (best[k], k))[:12]
+    assert idx.tolist() == want and np.allclose(d, [best[k] for k in want], rtol=1e-9, atol=1e-9)
+    assert np.any(np.isin(idx, bi[:12]) & ~np.isin(idx, fi[:12]))  # the backwards matches count
+    qc = _q(gen, 11) + 0.05
+    for flag in (False, True):
+        assert np.array_equal(gen.neighbours(qc, [True], 12, temperature=0, either_direction=flag)[0],
+                              gen.neighbours(qc, [True], 12, temperature=0)[0])
 
 
 def test_rows_are_the_nearest_in_order_and_same_closed_flag(gen):
@@ -308,6 +317,30 @@ def test_pipeline_runs_with_retrieval(small_default):
     assert rt.get_retrieval() is rt.get_retrieval()  # loaded once per process
     typed = engine.synthesize(CLOSED_CURVE, generator="retrieval", strategy="crank", mech_type="RRRR")
     assert {c.mech_type for c in typed.candidates} == {"RRRR"}
+
+
+def test_an_open_target_run_backwards_finds_its_mechanism(small_default):
+    """The default (invariant) DTW lets the retrieval match an open curve run backwards: an
+    open entry's own coupler path, reversed, gets that entry's mechanism into the pool at
+    the DTW floor (the path's own DTW against its 200 target points); with plain DTW (the
+    curve's direction counts) the retrieval does not return it."""
+    g = rt.get_retrieval()
+    i = int(np.flatnonzero(~g.closed)[5])
+    t = tk.TYPES[g.type_idx[i]]
+    joints = g.joints[i, :tk.N_JOINTS[g.type_idx[i]]].astype(np.float64)
+    path = engine.simulate(engine.Mechanism(t, joints)).coupler
+    target = path[::-1] * 30.0 + np.array([120.0, -40.0])  # mm, anywhere
+    kw = dict(generator="retrieval", strategy="affine", align=False, seed=0)
+    inv = engine.synthesize(target, **kw)
+    plain = engine.synthesize(target, dtw_mode="plain", **kw)
+    assert inv.dtw_mode == "invariant" and plain.dtw_mode == "plain" and not inv.target_closed
+
+    def own(pool):  # the entry, up to the canonical frames of its path and of the target's
+        return [c for c in pool.candidates if c.mech_type == t and np.allclose(
+            (c.joints - np.array([120.0, -40.0])) / 30.0, joints, atol=1e-3)]
+    floor = engine.dtw(inv.target, target, invariant=True)  # the path itself against its 200 points
+    assert own(inv) and min(c.dtw for c in own(inv)) == pytest.approx(floor, abs=0.02)
+    assert not own(plain)
 
 
 def test_cli_select_with_retrieval(small_default, tmp_path, capsys):

@@ -52,7 +52,7 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="keep each candidate where the generator put it (the paper's pipeline)")
     sel.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     sel.add_argument("--dtw-mode", choices=DTW_MODES, default=None,
-                     help="default: invariant for a closed target, plain for an open one")
+                     help="default: invariant (start and direction of the curve free); plain: as the paper")
     sel.add_argument("--csv", metavar="OUT", help="write the candidates as CSV ('-': standard output)")
     sel.add_argument("--json", metavar="OUT", help="write the pool as JSON ('-': standard output)")
     sel.add_argument("--svg", metavar="OUT", help="draw the selected linkage, its path and the target (SVG)")

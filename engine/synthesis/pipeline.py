@@ -21,8 +21,10 @@
 5. Scoring: DTW against the target (`engine.dtw_batch`; dtw_mode 'plain', or 'invariant': the
    minimum over start shifts of a closed path and both directions, by
    `engine.metrics.dtw.dtw_align_batch`, the same values with the shift and direction that
-   give them; default: invariant when the target is closed, plain otherwise), CV_s / J_hat
-   (`engine.smoothness_batch`), the extra metrics.
+   give them; default: invariant, open targets too: a motor turns either way and a rocking
+   linkage runs its path both ways, so neither the start nor the direction of the curve as
+   drawn is a property of the mechanism wanted), CV_s / J_hat (`engine.smoothness_batch`), the
+   extra metrics. In invariant mode the retrieval also matches an open curve run backwards.
 6. Alignment (`align=True`, the default): each candidate's mechanism moved, turned and scaled
    as a whole to fit the target (`engine.synthesis.fidelity.align_parts`, starting from the
    scoring's shifts and directions); its DTW never rises and its smoothness does not change.
@@ -94,12 +96,15 @@ def grid_batch(inp, grid):
             crank if (crank >= 0).any() else None)
 
 
-def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed):
-    """One batched decode of every grid point: (tokens, type_idx, joints canonical) per row."""
+def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed, either_direction):
+    """One batched decode of every grid point: (tokens, type_idx, joints canonical) per row.
+    either_direction: the DTW is invariant, so a generator that can (EITHER_DIRECTION, the
+    retrieval) may also match the curve run backwards."""
     ctrl, closed, counts, crank = grid_batch(inp, grid)
     tp = None if type_prefix is None else np.full(len(grid), type_prefix, np.int64)
+    extra = {"either_direction": True} if either_direction and getattr(gen, "EITHER_DIRECTION", False) else {}
     return gen.decode(ctrl, closed, counts, temperature=temperature, top_k=top_k, type_prefix=tp,
-                      crank_prefix=crank, seed=seed)
+                      crank_prefix=crank, seed=seed, **extra)
 
 
 def synthesize(curve, *, strategy: str = "combined", generator="model", preset: str | None = "balanced",
@@ -120,7 +125,7 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     align: align every candidate to the target (False: the paper's pipeline exactly).
     refine: refine this many of the best candidates (0: none).
     seed: the sampling seed (None: torch's global RNG, not reproducible).
-    dtw_mode: 'plain', 'invariant' or None (invariant for a closed target).
+    dtw_mode: 'plain', 'invariant' or None (invariant; 'plain' as the paper's study).
     temperature, top_k: sampling (None: the generator's default; top_k 0: no top-k cut).
     steps: poses per crank revolution of the simulation.
     progress: called as progress(phase name) as each phase starts.
@@ -141,7 +146,7 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
 
     t0 = time.perf_counter()
     closed, target, inp = _target_and_input(points)
-    mode = dtw_mode or ("invariant" if closed else "plain")
+    mode = dtw_mode or "invariant"
     timings["prepare"] = time.perf_counter() - t0
 
     say("generating")
@@ -149,7 +154,8 @@ def synthesize(curve, *, strategy: str = "combined", generator="model", preset: 
     type_prefix = None if mech_type is None else tokens.type_index(mech_type)
     by_type: dict[str, list[tuple[int, np.ndarray]]] = {}
     for m, (_, gen) in enumerate(members):
-        seq, type_idx, joints = _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed)
+        seq, type_idx, joints = _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed,
+                                             mode == "invariant")
         _map_rows(inp, grid, seq, type_idx, joints, dropped, by_type, m * len(grid))
     timings["decode"] = time.perf_counter() - t0
 

@@ -21,18 +21,16 @@ rebuilt and replaced. The default database (200,000 entries) is a 72 MB file; it
 load times: `python bench/bench_pipeline.py` and the README.
 
 Query features: the 64 canonical control points flattened (128 values), only among entries
-with the query's closed flag, compared up to a turn: an entry's distance is the Euclidean one
-after the rotation about the canonical origin, within +-SECTOR_DEG
-(`engine.synthesis.turning`: 22.5 degrees, half the affine grid's 45-degree step), that
-brings it closest to the query (closed form: with
-a = x.q and b = x.q_perp, the best angle is atan2(b, a), clamped to the sector). So the
-affine grid's eight rotated queries tile every orientation: an entry counts at its best
-orientation for one of them, instead of only at the query's own. decode returns the joints
-turned by that rotation (tokens re-encoded from them). The distances are computed brute force
-(a and b as float32 matrix products per group of queries), the shortlist re-ranked with exact
-float64 differences of the turned entries (an entry's own control points are at distance 0).
-Like the model, the features are those of the canonical frame (centroid and rms radius
-normalized, not start point or direction).
+with the query's closed flag, compared up to a turn within +-SECTOR_DEG (22.5 degrees, half
+the affine grid's 45-degree step, so its eight rotated queries tile every orientation):
+`engine.synthesis.turning.nearest_turned` (closed form, a float32 pass over the slice, the
+shortlist re-ranked in float64; an entry's own control points are at distance 0). decode
+returns the joints turned to match (tokens re-encoded from them). Like the model's, the
+features are those of the canonical frame (centroid and rms radius normalized, not start
+point or direction). With `either_direction` (passed when the DTW is invariant, so a path run
+backwards scores as well) an open query is also compared run backwards (control points
+reversed: exactly those of the reversed curve's clamped fit), each entry at the nearer;
+closed queries keep their direction (measured: README).
 
 Rows (`decode`, `neighbours`): rows are curve-major, as for the model (curve c owns n[c]
 consecutive rows). Within a curve, rows are taken in order and each takes an entry that no
@@ -77,7 +75,7 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.turning import best_turn, perp, turn_points, turned_distances
+from engine.synthesis.turning import nearer, nearest_turned, turn_points
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
@@ -89,7 +87,6 @@ DEFAULT_N = 200_000
 CHUNK = 4096
 DEFAULT_TOP_K = 8
 CRANK_POOL = 64
-QUERY_BLOCK = 64  # queries per distance matrix (bounds memory: a few 64 x N float32)
 _MIN_SCALE = 1e-12
 
 # name -> (dtype, shape past N) of the stored arrays
@@ -273,43 +270,42 @@ class RetrievalGenerator:
             raise ValueError(f"the retrieval database holds no {'closed' if closed else 'open'} entry")
         return lo, hi
 
-    def _shortlists(self, queries: np.ndarray, keys: list, sizes: list):
+    def _shortlists(self, queries: np.ndarray, keys: list, sizes: list, backwards: list | None = None):
         """Per query: (entry indices, exact distances, turns) of its sizes[q] nearest in its
-        slice up to a turn (module doc), sorted by (distance, index)."""
+        slice up to a turn (module doc), sorted by (distance, index). backwards[q]: the open
+        query q is also compared run backwards, each entry at the nearer (module doc)."""
+        extra = [q for q, b in enumerate(backwards or []) if b]
+        if extra:
+            run_back = queries[extra].reshape(len(extra), 64, 2)[:, ::-1].reshape(len(extra), -1)
+            lists = self._shortlists(np.concatenate([queries, run_back]), keys + [keys[q] for q in extra],
+                                     sizes + [sizes[q] for q in extra])
+            for q, other in zip(extra, lists[len(queries):]):
+                lists[q] = nearer(lists[q], other, sizes[q])
+            return lists[:len(queries)]
         out = [None] * len(queries)
-        perps = perp(queries)  # b = x.perp(q) (`engine.synthesis.turning`)
         by_slice: dict[tuple[int, int], list[int]] = {}
         for q, key in enumerate(keys):
             by_slice.setdefault(key, []).append(q)
         for (lo, hi), qs in by_slice.items():
-            x, sq = self.ctrl[lo:hi], self.sqnorm[lo:hi]
-            for b in range(0, len(qs), QUERY_BLOCK):
-                block = qs[b:b + QUERY_BLOCK]
-                q32 = queries[block].astype(np.float32)
-                approx = np.empty((len(block), hi - lo), np.float32)  # |R x - q|^2 - |q|^2
-                turned_distances(q32 @ x.T, perps[block].astype(np.float32) @ x.T, sq, approx)
-                for r, q in enumerate(block):
-                    k = min(sizes[q], hi - lo)
-                    part = (np.argpartition(approx[r], k - 1)[:k] if k < hi - lo
-                            else np.arange(hi - lo))
-                    xs = x[part].astype(np.float64)
-                    _, turn = best_turn(xs @ queries[q], xs @ perps[q])
-                    diff = turn_points(xs.reshape(-1, 64, 2), turn).reshape(len(part), -1) - queries[q][None, :]
-                    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-                    order = np.lexsort((part, d))
-                    out[q] = (part[order] + lo, d[order], turn[order])
+            found = nearest_turned(self.ctrl[lo:hi], self.sqnorm[lo:hi], queries[qs], [sizes[q] for q in qs])
+            for q, (part, d, turn) in zip(qs, found):
+                out[q] = (part + lo, d, turn)
         return out
+
+    EITHER_DIRECTION = True  # decode takes `either_direction` (module doc)
 
     def neighbours(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 0.0,
                    top_k: int | None = None, type_prefix=None, crank_prefix=None,
-                   seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   seed: int | None = None, either_direction: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The database entries `decode` returns: (index (R,) int64, feature distance (R,)
         float64) per row; arguments as decode's (module doc), temperature 0 by default."""
         index, dist, _ = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
-                                    type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
+                                    type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed,
+                                    either_direction=either_direction)
         return index, dist
 
-    def _pick(self, ctrl, closed, n, *, temperature, top_k, type_prefix, crank_prefix, seed):
+    def _pick(self, ctrl, closed, n, *, temperature, top_k, type_prefix, crank_prefix, seed,
+              either_direction=False):
         """`neighbours` and each row's turn (R,) radians (module doc)."""
         if temperature < 0:
             raise ValueError("temperature must be >= 0")
@@ -333,7 +329,7 @@ class RetrievalGenerator:
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         # one query per (curve, type prefix): its rows, slice and shortlist size
-        groups, queries, keys, sizes = [], [], [], []
+        groups, queries, keys, sizes, backwards = [], [], [], [], []
         for c in range(n_curves):
             rows = np.arange(starts[c], starts[c + 1])
             for t in dict.fromkeys(tp[rows].tolist()):
@@ -343,7 +339,8 @@ class RetrievalGenerator:
                 queries.append(q[c])
                 keys.append(self._slice(bool(cl[c]), int(t)))
                 sizes.append(len(g_rows) + window)
-        shortlists = self._shortlists(np.array(queries).reshape(len(queries), -1), keys, sizes)
+                backwards.append(bool(either_direction) and not cl[c])
+        shortlists = self._shortlists(np.array(queries).reshape(len(queries), -1), keys, sizes, backwards)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)
@@ -390,8 +387,9 @@ class RetrievalGenerator:
 
     def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float | None = None,
                top_k: int | None = None, type_prefix=None, crank_prefix=None,
-               seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               seed: int | None = None, either_direction: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`Generator.decode`'s contract by retrieval (module doc); temperature None: 1.0.
+        either_direction: open curves are also matched run backwards (module doc).
 
         ctrl: (C, 64, 2) canonical control points; closed (C,); n per curve (int or (C,)).
         Returns tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical joints
@@ -400,7 +398,8 @@ class RetrievalGenerator:
         """
         temperature = 1.0 if temperature is None else temperature
         index, _, turns = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
-                                     type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed)
+                                     type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed,
+                                     either_direction=either_direction)
         type_idx = self.type_idx[index].copy()
         joints = turn_points(self.joints[index].astype(np.float64), turns)
         toks = self.tokens[index].copy()
@@ -408,3 +407,4 @@ class RetrievalGenerator:
         if moved.any():
             toks[moved] = tokens.encode_batch(type_idx[moved], joints[moved])
         return toks, type_idx, joints
+

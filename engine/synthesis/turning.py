@@ -6,6 +6,10 @@ For flattened points x, q (128 values: x0, y0, x1, y1, ...), |R(t) x - q|^2 = |x
 2 (a cos t + b sin t) with a = x.q and b = x.perp(q); its minimum over |t| <= SECTOR_DEG is at
 t = atan2(b, a) when that lies in the sector, else at the nearer end (`best_turn`). The
 sector test |b| <= a tan(SECTOR_DEG) holds for sectors up to 90 degrees only.
+
+`nearest_turned` finds the nearest rows of a matrix to each query up to a turn (a fused
+float32 pass over every row, then the shortlist re-ranked in float64 on the explicitly turned
+points); `nearer` merges two such shortlists of one query.
 """
 
 from __future__ import annotations
@@ -15,9 +19,11 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["SECTOR_DEG", "best_turn", "perp", "turn_points", "turned_distances"]
+__all__ = ["QUERY_BLOCK", "SECTOR_DEG", "best_turn", "nearer", "nearest_turned", "perp", "turn_points",
+           "turned_distances"]
 
 SECTOR_DEG = 22.5  # half the affine grid's 45-degree rotation step: its 8 rotations tile every turn
+QUERY_BLOCK = 64  # queries per distance matrix of `nearest_turned` (bounds memory: a few 64 x N float32)
 
 
 def best_turn(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -60,3 +66,39 @@ def turn_points(p: np.ndarray, angle: np.ndarray) -> np.ndarray:
     c = np.cos(angle).reshape((-1,) + (1,) * (p.ndim - 2))
     s = np.sin(angle).reshape(c.shape)
     return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+
+def nearest_turned(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, sizes) -> list[tuple]:
+    """Per query: (row indices of x (k,) int64, distances (k,) float64, turns (k,) radians) of
+    its sizes[q] nearest rows of x up to a turn within the sector, sorted by (distance, index).
+
+    x: (N, 128) float32 flattened points; sq: (N,) float32 their squared norms; queries:
+    (Q, 128) float64. Every row's distance is found in float32 (`turned_distances`); the
+    shortlist is re-ranked with exact float64 differences of its turned rows."""
+    out = []
+    perps = perp(queries)
+    for b in range(0, len(queries), QUERY_BLOCK):
+        block = range(b, min(b + QUERY_BLOCK, len(queries)))
+        q32 = queries[b:block.stop].astype(np.float32)
+        approx = np.empty((len(block), len(x)), np.float32)  # |R x - q|^2 - |q|^2
+        turned_distances(q32 @ x.T, perps[b:block.stop].astype(np.float32) @ x.T, sq, approx)
+        for r, q in enumerate(block):
+            k = min(int(sizes[q]), len(x))
+            part = np.argpartition(approx[r], k - 1)[:k] if k < len(x) else np.arange(len(x))
+            xs = x[part].astype(np.float64)
+            _, turn = best_turn(xs @ queries[q], xs @ perps[q])
+            diff = turn_points(xs.reshape(-1, 64, 2), turn).reshape(len(part), -1) - queries[q][None, :]
+            d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+            order = np.lexsort((part, d))
+            out.append((part[order], d[order], turn[order]))
+    return out
+
+
+def nearer(a: tuple, b: tuple, size: int) -> tuple:
+    """Two shortlists (indices, distances, turns) of one query merged: each index once, at the
+    nearer of its two distances (ties: a's), sorted by (distance, index), `size` at most."""
+    idx, dist, turn = (np.concatenate([x, y]) for x, y in zip(a, b))
+    order = np.lexsort((np.arange(len(idx)), idx, dist))
+    _, first = np.unique(idx[order], return_index=True)
+    keep = order[np.sort(first)][:size]
+    return idx[keep], dist[keep], turn[keep]
