@@ -31,3 +31,34 @@ def torch_one_thread():
 
     with one_torch_thread():
         yield
+
+
+@pytest.fixture(scope="session")
+def retrieval_cache(tmp_path_factory):
+    """A cache folder holding the retrieval tests' database (retrieval_brute.N entries)."""
+    return tmp_path_factory.mktemp("retrieval-cache")
+
+
+@pytest.fixture(scope="session")
+def retrieval_gen(retrieval_cache):
+    """The retrieval generator over a database of retrieval_brute.N entries, built here (its
+    progress reported in order, from 0 to N)."""
+    from retrieval_brute import N
+
+    from engine.synthesis import retrieval as rt
+
+    calls = []
+    g = rt.load_retrieval(N, retrieval_cache, progress=lambda done, total: calls.append((done, total)))
+    assert g.record["built"] and calls[0] == (0, N) and calls[-1] == (N, N)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    return g
+
+
+@pytest.fixture
+def small_default(retrieval_gen, retrieval_cache, monkeypatch):
+    """generator="retrieval" resolves to the tests' database (retrieval_gen's)."""
+    from engine.synthesis import retrieval as rt
+
+    monkeypatch.setattr(rt, "DEFAULT_N", len(retrieval_gen))
+    monkeypatch.setattr(rt, "_LOADED", {})
+    monkeypatch.setenv("SMOOTHSYNTH_CACHE", str(retrieval_cache))

@@ -14,66 +14,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from retrieval_brute import N
+from retrieval_brute import brute as _brute
+from retrieval_brute import query as _q
 
 import engine
 from engine.model import tokens as tk
 from engine.model.generator import crank_bins
 from engine.synthesis import retrieval as rt
-from engine.synthesis.turning import SECTOR_DEG
 from tui.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED_CURVE = ROOT / "sample_curves" / "fourbar_crank_rocker.csv"
-N = 2000
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("retrieval-cache")
+def cache_dir(retrieval_cache):
+    return retrieval_cache
 
 
 @pytest.fixture(scope="module")
-def gen(cache_dir):
-    calls = []
-    g = rt.load_retrieval(N, cache_dir, progress=lambda done, total: calls.append((done, total)))
-    assert g.record["built"] and calls[0] == (0, N) and calls[-1] == (N, N)
-    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
-    return g
-
-
-def _brute(g, q, closed, t=-1, keep=80):
-    """Entries with that closed flag (and type) sorted by distance after their best turn within
-    +-SECTOR_DEG, found numerically: every entry on a grid of 721 angles, then scipy's bounded
-    scalar minimizer on the `keep` best (and both ends of the sector), the distance from the explicitly turned points.
-    Returns (indices, distances, turns) of those, sorted."""
-    from scipy.optimize import minimize_scalar
-
-    q = np.asarray(q, np.float64).reshape(64, 2)
-    ok = (g.closed == closed) & ((g.type_idx == t) if t >= 0 else True)
-    idx = np.flatnonzero(ok)
-    x = g.ctrl[idx].astype(np.float64).reshape(-1, 64, 2)
-    phi = math.radians(SECTOR_DEG)
-    grid = np.linspace(-phi, phi, 721)
-    a = np.einsum("kpd,pd->k", x, q)
-    b = np.einsum("kp,p->k", x[..., 0], q[:, 1]) - np.einsum("kp,p->k", x[..., 1], q[:, 0])
-    f = -(a[:, None] * np.cos(grid) + b[:, None] * np.sin(grid))  # |R x - q|^2 less constants
-    near = np.argsort(f.min(1), kind="stable")[:keep]
-
-    def dist(p, ang):
-        c, s_ = math.cos(ang), math.sin(ang)
-        return float(np.sqrt(((p @ np.array([[c, s_], [-s_, c]]) - q) ** 2).sum()))
-
-    res = [minimize_scalar(lambda ang, p=x[k]: dist(p, ang), bounds=(-phi, phi), method="bounded",
-                           options={"xatol": 1e-12}) for k in near]
-    ends = [min((dist(x[k], e), e) for e in (-phi, phi)) for k in near]  # a clamped optimum
-    d = np.array([min(r.fun, e[0]) for r, e in zip(res, ends)])
-    ang = np.array([r.x if r.fun <= e[0] else e[1] for r, e in zip(res, ends)])
-    order = np.lexsort((idx[near], d))
-    return idx[near][order], d[order], ang[order]
-
-
-def _q(g, i):
-    return g.ctrl[i].reshape(1, 64, 2)
+def gen(retrieval_gen):
+    return retrieval_gen
 
 
 # ---- the database ----------------------------------------------------------------------------
@@ -178,36 +140,6 @@ def test_a_turned_entry_is_found_and_decoded_turned(gen):
     assert d[0] > 1e-3
 
 
-def test_either_direction_also_matches_an_open_curve_run_backwards(gen):
-    """With either_direction an open query is compared forwards and backwards, each entry at
-    the nearer: an open entry's reversed control points find it first at distance 0 (not
-    without the flag), the shortlist equals the brute force over both directions, and
-    closed queries are unchanged."""
-    i = int(np.flatnonzero(~gen.closed)[5])
-    back = _q(gen, i)[:, ::-1]
-    idx, d = gen.neighbours(back, [False], 1, temperature=0, either_direction=True)
-    assert idx[0] == i and d[0] == 0.0
-    idx, d = gen.neighbours(back, [False], 1, temperature=0)
-    assert not (idx[0] == i and d[0] < 1e-3)
-    _, t, j = gen.decode(back, [False], 1, temperature=0, either_direction=True)
-    assert t[0] == gen.type_idx[i] and np.array_equal(j[0], gen.joints[i].astype(np.float64), equal_nan=True)
-
-    q = _q(gen, 40) * 1.02 + 0.03  # not an entry
-    idx, d = gen.neighbours(q, [False], 12, temperature=0, either_direction=True)
-    fi, fd, _ = _brute(gen, q, False)
-    bi, bd, _ = _brute(gen, q[:, ::-1], False)
-    best = {}
-    for k, v in zip(np.concatenate([fi, bi]).tolist(), np.concatenate([fd, bd]).tolist()):
-        best[k] = min(v, best.get(k, np.inf))
-    want = sorted(best, key=lambda k: (best[k], k))[:12]
-    assert idx.tolist() == want and np.allclose(d, [best[k] for k in want], rtol=1e-9, atol=1e-9)
-    assert np.any(np.isin(idx, bi[:12]) & ~np.isin(idx, fi[:12]))  # the backwards matches count
-    qc = _q(gen, 11) + 0.05
-    for flag in (False, True):
-        assert np.array_equal(gen.neighbours(qc, [True], 12, temperature=0, either_direction=flag)[0],
-                              gen.neighbours(qc, [True], 12, temperature=0)[0])
-
-
 def test_rows_are_the_nearest_in_order_and_same_closed_flag(gen):
     q = _q(gen, 11) + 0.05  # not an entry
     for closed in (True, False):
@@ -296,14 +228,6 @@ def test_crank_prefix_picks_the_nearest_crank_among_the_shortlist(gen):
 
 # ---- pipeline and CLI --------------------------------------------------------------------------
 
-@pytest.fixture
-def small_default(gen, cache_dir, monkeypatch):
-    """generator="retrieval" resolves to the N-entry test database."""
-    monkeypatch.setattr(rt, "DEFAULT_N", N)
-    monkeypatch.setattr(rt, "_LOADED", {})
-    monkeypatch.setenv("SMOOTHSYNTH_CACHE", str(cache_dir))
-
-
 def test_pipeline_runs_with_retrieval(small_default):
     pool = engine.synthesize(CLOSED_CURVE, generator="retrieval", strategy="combined", seed=0)
     assert pool.grid_size == 112 and sum(pool.dropped.values()) == 0 and len(pool) == 112
@@ -317,30 +241,6 @@ def test_pipeline_runs_with_retrieval(small_default):
     assert rt.get_retrieval() is rt.get_retrieval()  # loaded once per process
     typed = engine.synthesize(CLOSED_CURVE, generator="retrieval", strategy="crank", mech_type="RRRR")
     assert {c.mech_type for c in typed.candidates} == {"RRRR"}
-
-
-def test_an_open_target_run_backwards_finds_its_mechanism(small_default):
-    """The default (invariant) DTW lets the retrieval match an open curve run backwards: an
-    open entry's own coupler path, reversed, gets that entry's mechanism into the pool at
-    the DTW floor (the path's own DTW against its 200 target points); with plain DTW (the
-    curve's direction counts) the retrieval does not return it."""
-    g = rt.get_retrieval()
-    i = int(np.flatnonzero(~g.closed)[5])
-    t = tk.TYPES[g.type_idx[i]]
-    joints = g.joints[i, :tk.N_JOINTS[g.type_idx[i]]].astype(np.float64)
-    path = engine.simulate(engine.Mechanism(t, joints)).coupler
-    target = path[::-1] * 30.0 + np.array([120.0, -40.0])  # mm, anywhere
-    kw = dict(generator="retrieval", strategy="affine", align=False, seed=0)
-    inv = engine.synthesize(target, **kw)
-    plain = engine.synthesize(target, dtw_mode="plain", **kw)
-    assert inv.dtw_mode == "invariant" and plain.dtw_mode == "plain" and not inv.target_closed
-
-    def own(pool):  # the entry, up to the canonical frames of its path and of the target's
-        return [c for c in pool.candidates if c.mech_type == t and np.allclose(
-            (c.joints - np.array([120.0, -40.0])) / 30.0, joints, atol=1e-3)]
-    floor = engine.dtw(inv.target, target, invariant=True)  # the path itself against its 200 points
-    assert own(inv) and min(c.dtw for c in own(inv)) == pytest.approx(floor, abs=0.02)
-    assert not own(plain)
 
 
 def test_cli_select_with_retrieval(small_default, tmp_path, capsys):

@@ -7,9 +7,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 import engine
-from engine.synthesis.turning import SECTOR_DEG, best_turn, nearer, turned_distances
+from engine.synthesis.turning import SECTOR_DEG, best_turn, check_shifts, nearer, query_forms, turned_distances
 
 
 def test_best_turn_against_a_scan_and_the_fused_kernel():
@@ -51,3 +52,32 @@ def test_nearer_keeps_each_index_once_at_its_nearer_distance():
     assert t.tolist() == [0.01, -0.1, -0.2, 0.03]
     idx, d, t = nearer(a, (np.array([5]), np.array([0.1]), np.array([9.0])), 2)
     assert idx.tolist() == [5, 2] and t.tolist() == [0.01, 0.02]
+
+
+def test_a_closed_fit_started_elsewhere_is_the_fit_rolled():
+    """The periodic fit of a closed curve started a quarter of its length later is its
+    control points rolled by 16 (what `query_forms` compares at other start points)."""
+    from engine.curves.geometry import resample_arclength
+
+    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    curve = np.column_stack([np.cos(t) + 0.4 * np.cos(2 * t), np.sin(t) + 0.2 * np.sin(3 * t)])
+    dense = resample_arclength(curve, 20000, closed=True)
+    fwd = engine.fit_bspline(dense, 64, closed=True)
+    later = engine.fit_bspline(np.roll(dense, -5000, axis=0), 64, closed=True)
+    assert np.allclose(later, np.roll(fwd, -16, axis=0), rtol=0, atol=1e-4)  # 0.14 one point off
+
+
+def test_query_forms_and_start_shift_checks():
+    q = np.arange(128.0)
+    pts = q.reshape(64, 2)
+    four = query_forms(q, True, True, 4)
+    assert four.shape == (3, 128)
+    for k in range(3):
+        assert np.array_equal(four[k].reshape(64, 2), np.roll(pts, -16 * (k + 1), axis=0))
+    assert query_forms(q, True, True, 1).shape == (0, 128)
+    assert np.array_equal(query_forms(q, False, True, 64), pts[::-1].reshape(1, -1))
+    assert query_forms(q, False, False, 64).shape == (0, 128)
+    assert check_shifts([1, 64, 8], 3).tolist() == [1, 64, 8] and check_shifts(2, 2).tolist() == [2, 2]
+    for bad in (0, 3, 128, 1.5, -4):
+        with pytest.raises(ValueError, match="divisors of 64"):
+            check_shifts(bad, 2)

@@ -24,7 +24,8 @@
    give them; default: invariant, open targets too: a motor turns either way and a rocking
    linkage runs its path both ways, so neither the start nor the direction of the curve as
    drawn is a property of the mechanism wanted), CV_s / J_hat (`engine.smoothness_batch`), the
-   extra metrics. In invariant mode the retrieval also matches an open curve run backwards.
+   extra metrics. In invariant mode the retrieval also matches an open curve run backwards,
+   and the crank grid's query at every start point of a closed one (`_decode_grid`).
 6. Alignment (`align=True`, the default): each candidate's mechanism moved, turned and scaled
    as a whole to fit the target (`engine.synthesis.fidelity.align_parts`, starting from the
    scoring's shifts and directions); its DTW never rises and its smoothness does not change.
@@ -96,13 +97,24 @@ def grid_batch(inp, grid):
             crank if (crank >= 0).any() else None)
 
 
-def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed, either_direction):
+START_SHIFTS = 64
+"""Start points the retrieval compares the crank grid's query at, in invariant mode."""
+
+
+def _decode_grid(gen, inp, grid, type_prefix, temperature, top_k, seed, invariant):
     """One batched decode of every grid point: (tokens, type_idx, joints canonical) per row.
-    either_direction: the DTW is invariant, so a generator that can (EITHER_DIRECTION, the
-    retrieval) may also match the curve run backwards."""
+    invariant: the DTW does not count the curve's start or direction, so a generator that
+    can (MATCHES_INVARIANT: the retrieval) also matches an open curve run backwards, and the
+    crank grid's query (the unmoved input, one for all its rows) at START_SHIFTS start points
+    of a closed curve: about the cost of the affine grid's 56 queries, and its rows match the
+    shape wherever the curve starts (measured: README)."""
     ctrl, closed, counts, crank = grid_batch(inp, grid)
     tp = None if type_prefix is None else np.full(len(grid), type_prefix, np.int64)
-    extra = {"either_direction": True} if either_direction and getattr(gen, "EITHER_DIRECTION", False) else {}
+    extra = {}
+    if invariant and getattr(gen, "MATCHES_INVARIANT", False):
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        unmoved = np.array([grid[int(r)].affine is None for r in first])
+        extra = {"either_direction": True, "start_shifts": np.where(unmoved, START_SHIFTS, 1)}
     return gen.decode(ctrl, closed, counts, temperature=temperature, top_k=top_k, type_prefix=tp,
                       crank_prefix=crank, seed=seed, **extra)
 

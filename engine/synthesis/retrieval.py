@@ -7,18 +7,15 @@ selection on it: the selection framework does not depend on the learned model.
 
 The database (`load_retrieval`): DEFAULT_N = 200,000 simulated mechanisms of the training
 distribution (`engine.model.dataset.sample_chunk`), chunk i of CHUNK samples drawn from
-``SeedSequence(SEED, spawn_key=(KEY, i))`` (training chunks use spawn keys (0, i) and the
-validation set (1, i): a disjoint seed space), the last chunk holding the remainder, so
-the database of a given N is a pure function of N. Entries are stored sorted by (closed,
-type) (stable), so each closed flag and each (closed, type) is one contiguous slice.
-It is built on first use and cached as ``<cache dir>/retrieval-v<VERSION>-<N>.npz`` (cache
-dir: the argument, else ``$SMOOTHSYNTH_CACHE``, else ``~/.cache/smoothsynth``), written to a
-temporary file and renamed. Stored: ctrl (N, 64, 2) float16, closed bool, type_idx int8,
-tokens (N, 19) uint16, joints (N, 8, 2) float32 (the exact canonical joints, NaN past the
-joint count), and a JSON record (version, seed, key, n, chunk, CRC-32 of every array). A
-file that fails to load or validate (wrong version, seed, size, shapes, dtypes, checksum) is
-rebuilt and replaced. The default database (200,000 entries) is a 72 MB file; its build and
-load times: `python bench/bench_pipeline.py` and the README.
+``SeedSequence(SEED, spawn_key=(KEY, i))`` (training uses spawn keys (0, i), the validation
+set (1, i)), so the database of a given N is a pure function of N; entries sorted by (closed,
+type) (stable), each closed flag and each (closed, type) one contiguous slice. Built on first
+use, cached as ``<cache dir>/retrieval-v<VERSION>-<N>.npz`` (the argument, else
+``$SMOOTHSYNTH_CACHE``, else ``~/.cache/smoothsynth``; written to a temporary file and
+renamed): ctrl (N, 64, 2) float16, closed bool, type_idx int8, tokens (N, 19) uint16, joints
+(N, 8, 2) float32 (exact, canonical, NaN past the joint count) and a JSON record (version,
+seed, key, n, chunk, CRC-32 of every array); a file that fails to load or validate is rebuilt.
+The default database is a 72 MB file (build and load times: `bench/bench_pipeline.py`).
 
 Query features: the 64 canonical control points flattened (128 values), only among entries
 with the query's closed flag, compared up to a turn within +-SECTOR_DEG (22.5 degrees, half
@@ -30,13 +27,15 @@ features are those of the canonical frame (centroid and rms radius normalized, n
 point or direction). With `either_direction` (passed when the DTW is invariant, so a path run
 backwards scores as well) an open query is also compared run backwards (control points
 reversed: exactly those of the reversed curve's clamped fit), each entry at the nearer;
-closed queries keep their direction (measured: README).
+closed queries keep their direction (measured: README). With `start_shifts` S (per curve) a
+closed query is also compared at S evenly spaced start points (its periodic control points
+rolled by multiples of 64 / S: exactly the fit of the curve started there), each entry at
+the nearest: the entry's path then starts elsewhere on the curve, which the invariant DTW
+does not count.
 
-Rows (`decode`, `neighbours`): rows are curve-major, as for the model (curve c owns n[c]
-consecutive rows). Within a curve, rows are taken in order and each takes an entry that no
-earlier row of the same curve took (so a curve's rows are distinct mechanisms; if the
-database slice runs out, entries repeat). Each row picks from a window of the nearest
-not-yet-taken entries of its slice:
+Rows (`decode`, `neighbours`) are curve-major, as for the model (curve c owns n[c]
+consecutive rows), taken in order, each an entry no earlier row of its curve took (entries
+repeat only when the slice runs out), from a window of the nearest not-yet-taken entries:
 
 - a free row (no crank prefix): temperature 0 takes the nearest, so row r of a curve is its
   r-th nearest neighbour; temperature T > 0 samples among the top_k (None or 0: 8) nearest
@@ -56,9 +55,8 @@ not-yet-taken entries of its slice:
   the model decodes it literally.
 
 decode returns tokens (R, 19) int64, type_idx (R,) int64 and the exact joints (R, 8, 2)
-float64 of the turned entries (the tokens are their quantization), NaN past each type's
-joint count.
-This module imports neither torch nor rich; `progress(done, total)` reports the build.
+float64 of the turned entries (tokens: their quantization), NaN past each type's joints.
+No torch or rich here; `progress(done, total)` reports the build.
 """
 
 from __future__ import annotations
@@ -75,7 +73,7 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.turning import nearer, nearest_turned, turn_points
+from engine.synthesis.turning import check_shifts, query_forms, shortlists_by_slice, turn_points
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
@@ -270,66 +268,36 @@ class RetrievalGenerator:
             raise ValueError(f"the retrieval database holds no {'closed' if closed else 'open'} entry")
         return lo, hi
 
-    def _shortlists(self, queries: np.ndarray, keys: list, sizes: list, backwards: list | None = None):
-        """Per query: (entry indices, exact distances, turns) of its sizes[q] nearest in its
-        slice up to a turn (module doc), sorted by (distance, index). backwards[q]: the open
-        query q is also compared run backwards, each entry at the nearer (module doc)."""
-        extra = [q for q, b in enumerate(backwards or []) if b]
-        if extra:
-            run_back = queries[extra].reshape(len(extra), 64, 2)[:, ::-1].reshape(len(extra), -1)
-            lists = self._shortlists(np.concatenate([queries, run_back]), keys + [keys[q] for q in extra],
-                                     sizes + [sizes[q] for q in extra])
-            for q, other in zip(extra, lists[len(queries):]):
-                lists[q] = nearer(lists[q], other, sizes[q])
-            return lists[:len(queries)]
-        out = [None] * len(queries)
-        by_slice: dict[tuple[int, int], list[int]] = {}
-        for q, key in enumerate(keys):
-            by_slice.setdefault(key, []).append(q)
-        for (lo, hi), qs in by_slice.items():
-            found = nearest_turned(self.ctrl[lo:hi], self.sqnorm[lo:hi], queries[qs], [sizes[q] for q in qs])
-            for q, (part, d, turn) in zip(qs, found):
-                out[q] = (part + lo, d, turn)
-        return out
-
-    EITHER_DIRECTION = True  # decode takes `either_direction` (module doc)
+    MATCHES_INVARIANT = True  # decode takes either_direction and start_shifts (module doc)
 
     def neighbours(self, ctrl: np.ndarray, closed, n=1, *, temperature: float = 0.0,
                    top_k: int | None = None, type_prefix=None, crank_prefix=None,
-                   seed: int | None = None, either_direction: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                   seed: int | None = None, either_direction: bool = False,
+                   start_shifts=1) -> tuple[np.ndarray, np.ndarray]:
         """The database entries `decode` returns: (index (R,) int64, feature distance (R,)
         float64) per row; arguments as decode's (module doc), temperature 0 by default."""
         index, dist, _ = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
                                     type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed,
-                                    either_direction=either_direction)
+                                    either_direction=either_direction, start_shifts=start_shifts)
         return index, dist
 
     def _pick(self, ctrl, closed, n, *, temperature, top_k, type_prefix, crank_prefix, seed,
-              either_direction=False):
+              either_direction=False, start_shifts=1):
         """`neighbours` and each row's turn (R,) radians (module doc)."""
         if temperature < 0:
             raise ValueError("temperature must be >= 0")
         if top_k is not None and top_k < 0:
             raise ValueError("top_k must be >= 0")
         top_k = int(top_k or DEFAULT_TOP_K)
-        q = np.asarray(ctrl, dtype=np.float64)
-        if q.ndim == 2:
-            q = q[None]
-        if q.ndim != 3 or q.shape[1:] != (64, 2):
-            raise ValueError(f"ctrl must be (C, 64, 2), got {np.shape(ctrl)}")
+        q, cl, counts, shifts = _curves(ctrl, closed, n, start_shifts)
         n_curves = len(q)
-        q = q.reshape(n_curves, -1)
-        cl = np.broadcast_to(np.asarray(closed, dtype=bool), (n_curves,))
-        counts = np.broadcast_to(np.asarray(n, dtype=np.int64), (n_curves,))
-        if np.any(counts < 0):
-            raise ValueError("n must be >= 0")
         n_rows = int(counts.sum())
         tp, cp = tokens.per_row_prefixes(n_rows, type_prefix, crank_prefix)
         want = np.where(cp >= 0, tokens.bin_centre(np.maximum(cp, 0)), np.nan)
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         # one query per (curve, type prefix): its rows, slice and shortlist size
-        groups, queries, keys, sizes, backwards = [], [], [], [], []
+        groups, queries, keys, sizes, variants = [], [], [], [], []
         for c in range(n_curves):
             rows = np.arange(starts[c], starts[c + 1])
             for t in dict.fromkeys(tp[rows].tolist()):
@@ -339,8 +307,9 @@ class RetrievalGenerator:
                 queries.append(q[c])
                 keys.append(self._slice(bool(cl[c]), int(t)))
                 sizes.append(len(g_rows) + window)
-                backwards.append(bool(either_direction) and not cl[c])
-        shortlists = self._shortlists(np.array(queries).reshape(len(queries), -1), keys, sizes, backwards)
+                variants.append(query_forms(q[c], bool(cl[c]), bool(either_direction), int(shifts[c])))
+        shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
+                                         keys, sizes, variants)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)
@@ -387,9 +356,12 @@ class RetrievalGenerator:
 
     def decode(self, ctrl: np.ndarray, closed, n=1, *, temperature: float | None = None,
                top_k: int | None = None, type_prefix=None, crank_prefix=None,
-               seed: int | None = None, either_direction: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               seed: int | None = None, either_direction: bool = False,
+               start_shifts=1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`Generator.decode`'s contract by retrieval (module doc); temperature None: 1.0.
-        either_direction: open curves are also matched run backwards (module doc).
+        either_direction: open curves are also matched run backwards; start_shifts (int, or
+        (C,) per curve, each dividing 64): closed curves are also matched at that many start
+        points (module doc).
 
         ctrl: (C, 64, 2) canonical control points; closed (C,); n per curve (int or (C,)).
         Returns tokens (R, 19) int64, type_idx (R,) int64 and the exact canonical joints
@@ -399,7 +371,7 @@ class RetrievalGenerator:
         temperature = 1.0 if temperature is None else temperature
         index, _, turns = self._pick(ctrl, closed, n, temperature=temperature, top_k=top_k,
                                      type_prefix=type_prefix, crank_prefix=crank_prefix, seed=seed,
-                                     either_direction=either_direction)
+                                     either_direction=either_direction, start_shifts=start_shifts)
         type_idx = self.type_idx[index].copy()
         joints = turn_points(self.joints[index].astype(np.float64), turns)
         toks = self.tokens[index].copy()
@@ -408,3 +380,18 @@ class RetrievalGenerator:
             toks[moved] = tokens.encode_batch(type_idx[moved], joints[moved])
         return toks, type_idx, joints
 
+
+def _curves(ctrl, closed, n, start_shifts):
+    """decode's per-curve inputs checked: (queries (C, 128) float64, closed (C,), rows (C,),
+    start shifts (C,)); ValueError on a bad shape or count."""
+    q = np.asarray(ctrl, dtype=np.float64)
+    if q.ndim == 2:
+        q = q[None]
+    if q.ndim != 3 or q.shape[1:] != (64, 2):
+        raise ValueError(f"ctrl must be (C, 64, 2), got {np.shape(ctrl)}")
+    c = len(q)
+    counts = np.broadcast_to(np.asarray(n, dtype=np.int64), (c,))
+    if np.any(counts < 0):
+        raise ValueError("n must be >= 0")
+    return (q.reshape(c, -1), np.broadcast_to(np.asarray(closed, dtype=bool), (c,)), counts,
+            check_shifts(start_shifts, c))

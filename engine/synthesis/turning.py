@@ -9,7 +9,9 @@ sector test |b| <= a tan(SECTOR_DEG) holds for sectors up to 90 degrees only.
 
 `nearest_turned` finds the nearest rows of a matrix to each query up to a turn (a fused
 float32 pass over every row, then the shortlist re-ranked in float64 on the explicitly turned
-points); `nearer` merges two such shortlists of one query.
+points); `nearer` merges two such shortlists of one query; `query_forms` gives the other
+forms a query is compared in (run backwards, started elsewhere); `shortlists_by_slice` runs
+a batch of queries, each on its own row slice and with its other forms.
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["QUERY_BLOCK", "SECTOR_DEG", "best_turn", "nearer", "nearest_turned", "perp", "turn_points",
-           "turned_distances"]
+__all__ = ["QUERY_BLOCK", "SECTOR_DEG", "best_turn", "check_shifts", "nearer", "nearest_turned", "perp", "query_forms",
+           "shortlists_by_slice", "turn_points", "turned_distances"]
 
 SECTOR_DEG = 22.5  # half the affine grid's 45-degree rotation step: its 8 rotations tile every turn
 QUERY_BLOCK = 64  # queries per distance matrix of `nearest_turned` (bounds memory: a few 64 x N float32)
@@ -102,3 +104,49 @@ def nearer(a: tuple, b: tuple, size: int) -> tuple:
     _, first = np.unique(idx[order], return_index=True)
     keep = order[np.sort(first)][:size]
     return idx[keep], dist[keep], turn[keep]
+
+
+def check_shifts(start_shifts, n_curves: int) -> np.ndarray:
+    """start_shifts (int, or one per curve) as (n_curves,) int64; ValueError unless each is a
+    positive divisor of 64 (the number of control points)."""
+    shifts = np.broadcast_to(np.asarray(start_shifts), (n_curves,))
+    if not np.issubdtype(shifts.dtype, np.integer) or np.any(shifts < 1) or np.any(64 % shifts):
+        raise ValueError(f"start_shifts must be divisors of 64 (1, 2, 4, ..., 64), got {start_shifts!r}")
+    return shifts.astype(np.int64)
+
+
+def query_forms(q: np.ndarray, closed: bool, backwards: bool, shifts: int) -> np.ndarray:
+    """(V, 128): the other forms of a query q (128,: 64 control points, flattened) to compare:
+    an open one run backwards (with `backwards`: its control points reversed), a closed one
+    started at shifts - 1 more evenly spaced points (its periodic control points rolled by
+    multiples of 64 / shifts). V = 0 when there are none."""
+    pts = q.reshape(64, 2)
+    if not closed:
+        return pts[::-1].reshape(1, -1) if backwards else np.empty((0, q.size))
+    if shifts == 1:
+        return np.empty((0, q.size))
+    return np.stack([np.roll(pts, -k * (64 // shifts), axis=0).ravel() for k in range(1, shifts)])
+
+
+def shortlists_by_slice(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, keys: list, sizes: list,
+                        forms: list | None = None) -> list[tuple]:
+    """Per query q (rows of queries (Q, 128) float64): (row indices of x, distances, turns) of
+    its sizes[q] nearest rows in the slice keys[q] = (lo, hi) of x (N, 128) float32 (sq (N,)
+    their squared norms) up to a turn, sorted by (distance, index). forms[q]: (V, 128) other
+    forms of query q (`query_forms`), each row at the nearest of them all."""
+    owners = [q for q, v in enumerate(forms or []) for _ in range(len(v))]
+    if owners:
+        more = np.concatenate([v for v in forms if len(v)])
+        lists = shortlists_by_slice(x, sq, np.concatenate([queries, more]), keys + [keys[q] for q in owners],
+                                    sizes + [sizes[q] for q in owners])
+        for q, other in zip(owners, lists[len(queries):]):
+            lists[q] = nearer(lists[q], other, sizes[q])
+        return lists[:len(queries)]
+    out = [None] * len(queries)
+    by_slice: dict[tuple[int, int], list[int]] = {}
+    for q, key in enumerate(keys):
+        by_slice.setdefault(key, []).append(q)
+    for (lo, hi), qs in by_slice.items():
+        for q, (part, d, turn) in zip(qs, nearest_turned(x[lo:hi], sq[lo:hi], queries[qs], [sizes[q] for q in qs])):
+            out[q] = (part + lo, d, turn)
+    return out
