@@ -48,13 +48,10 @@ def test_either_direction_also_matches_an_open_curve_run_backwards(gen):
 
     q = _q(gen, 40) * 1.02 + 0.03  # not an entry
     idx, d = gen.neighbours(q, [False], 12, temperature=0, either_direction=True)
-    fi, fd, _ = _brute(gen, q, False)
-    bi, bd, _ = _brute(gen, q[:, ::-1], False)
-    best = {}
-    for k, v in zip(np.concatenate([fi, bi]).tolist(), np.concatenate([fd, bd]).tolist()):
-        best[k] = min(v, best.get(k, np.inf))
-    want = sorted(best, key=lambda k: (best[k], k))[:12]
-    assert idx.tolist() == want and np.allclose(d, [best[k] for k in want], rtol=1e-9, atol=1e-9)
+    forward, backward = _brute(gen, q, False), _brute(gen, q[:, ::-1], False)
+    fi, bi = forward[0], backward[0]
+    want, wd = _merged([forward, backward], 12)
+    assert idx.tolist() == want and np.allclose(d, wd, rtol=1e-9, atol=1e-9)
     assert np.any(np.isin(idx, bi[:12]) & ~np.isin(idx, fi[:12]))  # the backwards matches count
     qc = _q(gen, 11) + 0.05
     for flag in (False, True):

@@ -43,14 +43,14 @@ def test_reversed_fit_is_the_fit_reversed():
 
 
 def test_nearer_keeps_each_index_once_at_its_nearer_distance():
-    """nearer: the union of two shortlists, each index at the smaller of its distances (and
-    that list's turn; ties: the first list's), sorted by (distance, index), cut to size."""
+    """nearer: the union of shortlists, each index at the smallest of its distances (and
+    that list's turn; ties: the earlier list's), sorted by (distance, index), cut to size."""
     a = (np.array([5, 2, 9]), np.array([0.1, 0.3, 0.3]), np.array([0.01, 0.02, 0.03]))
     b = (np.array([2, 7, 5]), np.array([0.2, 0.3, 0.4]), np.array([-0.1, -0.2, -0.3]))
-    idx, d, t = nearer(a, b, 10)
+    idx, d, t = nearer([a, b], 10)
     assert idx.tolist() == [5, 2, 7, 9] and d.tolist() == [0.1, 0.2, 0.3, 0.3]
     assert t.tolist() == [0.01, -0.1, -0.2, 0.03]
-    idx, d, t = nearer(a, (np.array([5]), np.array([0.1]), np.array([9.0])), 2)
+    idx, d, t = nearer([a, (np.array([5]), np.array([0.1]), np.array([9.0]))], 2)
     assert idx.tolist() == [5, 2] and t.tolist() == [0.01, 0.02]
 
 

@@ -297,7 +297,7 @@ class RetrievalGenerator:
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         # one query per (curve, type prefix): its rows, slice and shortlist size
-        groups, queries, keys, sizes, variants = [], [], [], [], []
+        groups, queries, keys, sizes, forms = [], [], [], [], []
         for c in range(n_curves):
             rows = np.arange(starts[c], starts[c + 1])
             for t in dict.fromkeys(tp[rows].tolist()):
@@ -307,9 +307,9 @@ class RetrievalGenerator:
                 queries.append(q[c])
                 keys.append(self._slice(bool(cl[c]), int(t)))
                 sizes.append(len(g_rows) + window)
-                variants.append(query_forms(q[c], bool(cl[c]), bool(either_direction), int(shifts[c])))
+                forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), int(shifts[c])))
         shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
-                                         keys, sizes, variants)
+                                         keys, sizes, forms)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)

@@ -96,10 +96,11 @@ def nearest_turned(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, sizes) ->
     return out
 
 
-def nearer(a: tuple, b: tuple, size: int) -> tuple:
-    """Two shortlists (indices, distances, turns) of one query merged: each index once, at the
-    nearer of its two distances (ties: a's), sorted by (distance, index), `size` at most."""
-    idx, dist, turn = (np.concatenate([x, y]) for x, y in zip(a, b))
+def nearer(lists: list, size: int) -> tuple:
+    """Shortlists (indices, distances, turns) of one query merged: each index once, at the
+    nearest of its distances (ties: the earlier list's), sorted by (distance, index), `size`
+    at most."""
+    idx, dist, turn = (np.concatenate(parts) for parts in zip(*lists))
     order = np.lexsort((np.arange(len(idx)), idx, dist))
     _, first = np.unique(idx[order], return_index=True)
     keep = order[np.sort(first)][:size]
@@ -139,9 +140,10 @@ def shortlists_by_slice(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, keys
         more = np.concatenate([v for v in forms if len(v)])
         lists = shortlists_by_slice(x, sq, np.concatenate([queries, more]), keys + [keys[q] for q in owners],
                                     sizes + [sizes[q] for q in owners])
+        others: dict[int, list] = {}
         for q, other in zip(owners, lists[len(queries):]):
-            lists[q] = nearer(lists[q], other, sizes[q])
-        return lists[:len(queries)]
+            others.setdefault(q, []).append(other)
+        return [nearer([lists[q], *others[q]], sizes[q]) if q in others else lists[q] for q in range(len(queries))]
     out = [None] * len(queries)
     by_slice: dict[tuple[int, int], list[int]] = {}
     for q, key in enumerate(keys):
