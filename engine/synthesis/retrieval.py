@@ -31,7 +31,7 @@ closed queries keep their direction (measured: README). With `start_shifts` S (p
 closed query is also compared at S evenly spaced start points (its periodic control points
 rolled by multiples of 64 / S: exactly the fit of the curve started there), each entry at
 the nearest: the entry's path then starts elsewhere on the curve, which the invariant DTW
-does not count.
+does not count (`engine.synthesis.turning.nearest_any_start`: exact, pruned by a bound).
 
 Rows (`decode`, `neighbours`) are curve-major, as for the model (curve c owns n[c]
 consecutive rows), taken in order, each an entry no earlier row of its curve took (entries
@@ -73,7 +73,7 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.turning import check_shifts, query_forms, shortlists_by_slice, turn_points
+from engine.synthesis.turning import HARMONICS, check_shifts, magnitudes, query_forms, shortlists_by_slice, turn_points
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
@@ -254,6 +254,9 @@ class RetrievalGenerator:
             self._slices[(c, -1)] = (int(edges[base]), int(edges[base + tokens.N_TYPES]))
             for t in range(tokens.N_TYPES):
                 self._slices[(c, t)] = (int(edges[base + t]), int(edges[base + t + 1]))
+        lo, hi = self._slices[(True, -1)]
+        self.mags = np.zeros((len(self.ctrl), HARMONICS), np.float32)  # start-point bounds; open rows: unused
+        self.mags[lo:hi] = magnitudes(self.ctrl[lo:hi])
 
     def __len__(self) -> int:
         return len(self.closed)
@@ -297,7 +300,7 @@ class RetrievalGenerator:
         starts = np.concatenate([[0], np.cumsum(counts)])
 
         # one query per (curve, type prefix): its rows, slice and shortlist size
-        groups, queries, keys, sizes, forms = [], [], [], [], []
+        groups, queries, keys, sizes, forms, starts_at = [], [], [], [], [], []
         for c in range(n_curves):
             rows = np.arange(starts[c], starts[c + 1])
             for t in dict.fromkeys(tp[rows].tolist()):
@@ -307,9 +310,10 @@ class RetrievalGenerator:
                 queries.append(q[c])
                 keys.append(self._slice(bool(cl[c]), int(t)))
                 sizes.append(len(g_rows) + window)
-                forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), int(shifts[c])))
+                forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), 1))
+                starts_at.append(int(shifts[c]) if cl[c] else 1)
         shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
-                                         keys, sizes, forms)
+                                         keys, sizes, forms, starts_at, self.mags)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)
