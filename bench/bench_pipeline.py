@@ -1,11 +1,14 @@
-"""End-to-end pool timing: generate, simulate, score, select (combined, 112 candidates; dense,
-224), and Pool.reweight, with the shipped model and the retrieval generator, after a warm-up
-call: `engine.synthesize` with default arguments but the strategy and generator, median of
-repeats, and the median of each stage's time from `Pool.timings` (map: decoded rows to user
-units and validation; simulate; score: DTW, smoothness, extra metrics, Mechanism values).
+"""End-to-end pool timing: generate, simulate, score, align, select (combined, 112 grid points
+per generator; dense, 224), and Pool.reweight, after a warm-up call: `engine.synthesize` with
+default arguments but the strategy and generator (so the invariant DTW and alignment, no
+refinement: the TUI refines after showing the pool), median of repeats, and the median of
+each stage's time from `Pool.timings` (decode: the generators' decode and the rows mapped to
+user units; simulate; score: DTW, smoothness, extra metrics; align: every candidate fitted
+to the target; select: the pool built, normalized and selected).
 
 Peer: none exists for this pipeline; the figure is compared with the issue's 1.0 s budget.
-Run: python bench/bench_pipeline.py [GENERATOR ...]   (default: model retrieval)
+Run: python bench/bench_pipeline.py [GENERATOR ...]   (default: hybrid, the product's, then
+model and retrieval)
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np  # noqa: E402
 
 import engine  # noqa: E402
 
-STAGES = ("decode", "map", "simulate", "score")
+STAGES = ("decode", "simulate", "score", "align", "select")
 
 
 def _median(fn, repeat: int) -> float:
@@ -40,7 +43,7 @@ def main() -> None:
           + " ".join(f"{name + ' ms':>11s}" for name in STAGES) + f" {'reweight ms':>11s}")
     for name in ("fourbar_crank_rocker.csv", "open_arc_mm.csv"):
         curve = engine.load_curve(ROOT / "sample_curves" / name)
-        for gen in sys.argv[1:] or ("model", "retrieval"):
+        for gen in sys.argv[1:] or ("hybrid", "model", "retrieval"):
             for strategy in ("combined", "dense"):
                 engine.synthesize(curve, strategy=strategy, generator=gen, seed=0)  # warm-up
                 pools = []

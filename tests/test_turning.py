@@ -1,7 +1,6 @@
 """engine.synthesis.turning: the closed-form best turn within the sector against a dense scan,
-the fused float32 distances, merging two shortlists, the any-start search against comparing
-every form; and the control-point identities the retrieval's either-direction and any-start
-matching rest on."""
+the fused float32 distances, merging two shortlists; and the control-point identities the
+retrieval's either-direction and any-start matching rest on."""
 
 from __future__ import annotations
 
@@ -11,29 +10,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.synthesis import turning
-from engine.synthesis.turning import (
-    SECTOR_DEG,
-    best_turn,
-    check_shifts,
-    magnitudes,
-    nearer,
-    nearest_any_start,
-    nearest_turned,
-    query_forms,
-    turn_points,
-    turned_distances,
-)
-
-
-def _closed_rows(rng, n):
-    """(n, 128) float32: control points of smooth closed curves (a few harmonics, random
-    phases and sizes), flattened."""
-    t = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
-    z = np.zeros((n, 64), complex)
-    for h in (-3, -2, -1, 1, 2, 3):
-        z += (rng.normal(size=(n, 1)) + 1j * rng.normal(size=(n, 1))) / abs(h) ** 1.5 * np.exp(1j * h * t)
-    return np.stack([z.real, z.imag], axis=-1).reshape(n, 128).astype(np.float32)
+from engine.synthesis.turning import SECTOR_DEG, best_turn, check_shifts, nearer, query_forms, turned_distances
 
 
 def test_best_turn_against_a_scan_and_the_fused_kernel():
@@ -104,43 +81,3 @@ def test_query_forms_and_start_shift_checks():
     for bad in (0, 3, 128, 1.5, -4):
         with pytest.raises(ValueError, match="divisors of 64"):
             check_shifts(bad, 2)
-
-
-def test_magnitudes_bound_the_distance_at_every_start_and_turn():
-    """sum((|X| - |Q|)^2) / 64 over `magnitudes` is unchanged by rolling and turning a row and
-    at most its distance to the query at every start point and turn (a dense scan of both)."""
-    rng = np.random.default_rng(7)
-    x = _closed_rows(rng, 40).astype(np.float64)
-    q = _closed_rows(rng, 1)[0].astype(np.float64)
-    mx, mq = magnitudes(x).astype(np.float64), magnitudes(q[None]).astype(np.float64)[0]
-    pts = x[3].reshape(64, 2)
-    moved = turn_points(np.roll(pts, -11, axis=0)[None], np.array([0.7]))[0].reshape(1, -1)
-    assert np.allclose(magnitudes(moved)[0], mx[3], rtol=1e-5, atol=1e-5)
-    bound = ((mx - mq) ** 2).sum(1) / 64.0
-    angles = np.linspace(-np.pi, np.pi, 721)
-    for i in range(len(x)):
-        rolled = np.stack([np.roll(x[i].reshape(64, 2), -k, axis=0) for k in range(64)])  # (64, 64, 2)
-        d2 = [((turn_points(rolled, np.full(64, a)).reshape(64, -1) - q) ** 2).sum(1).min() for a in angles]
-        assert bound[i] <= min(d2) + 1e-9
-
-
-@pytest.mark.parametrize("first", [8, 4096])
-def test_nearest_any_start_equals_comparing_every_form(monkeypatch, first):
-    """The any-start search (its first pass cut to `first` rows, so that the second pass runs
-    too) gives the shortlists of comparing every row with each of the query's S rolled forms
-    (`nearest_turned` per form, merged by `nearer`): the same rows, distances to 1e-12."""
-    monkeypatch.setattr(turning, "_FIRST", first)
-    rng = np.random.default_rng(11)
-    x = _closed_rows(rng, 3000)
-    sq = np.einsum("ij,ij->i", x, x)
-    mag = magnitudes(x)
-    queries = np.concatenate([_closed_rows(rng, 3), x[[5, 77]] * 1.01]).astype(np.float64)
-    queries[3] = np.roll(queries[3].reshape(64, 2), -20, axis=0).ravel()  # an entry started elsewhere
-    sizes, shifts = [1, 12, 40, 5, 30], [64, 64, 16, 64, 4]
-    got = nearest_any_start(x, sq, mag, queries, sizes, shifts)
-    for q, (idx, d, turn) in enumerate(got):
-        forms = np.concatenate([queries[q][None], query_forms(queries[q], True, False, shifts[q])])
-        want = nearer(nearest_turned(x, sq, forms, [sizes[q]] * len(forms)), sizes[q])
-        assert idx.tolist() == want[0].tolist()
-        assert np.allclose(d, want[1], rtol=0, atol=1e-12) and np.allclose(turn, want[2], rtol=0, atol=1e-12)
-    assert got[3][0][0] == 5 and got[3][1][0] < 0.02 * np.sqrt(sq[5])

@@ -20,8 +20,8 @@ The default database is a 72 MB file (build and load times: `bench/bench_pipelin
 Query features: the 64 canonical control points flattened (128 values), only among entries
 with the query's closed flag, compared up to a turn within +-SECTOR_DEG (22.5 degrees, half
 the affine grid's 45-degree step, so its eight rotated queries tile every orientation):
-`engine.synthesis.turning.nearest_turned` (closed form, a float32 pass over the slice, the
-shortlist re-ranked in float64; an entry's own control points are at distance 0). decode
+`engine.synthesis.nearest.nearest_turned` (closed form, float32 distances of the rows a bound
+leaves, re-ranked in float64; an entry's own control points are at distance 0). decode
 returns the joints turned to match (tokens re-encoded from them). Like the model's, the
 features are those of the canonical frame (centroid and rms radius normalized, not start
 point or direction). With `either_direction` (passed when the DTW is invariant, so a path run
@@ -31,7 +31,7 @@ closed queries keep their direction (measured: README). With `start_shifts` S (p
 closed query is also compared at S evenly spaced start points (its periodic control points
 rolled by multiples of 64 / S: exactly the fit of the curve started there), each entry at
 the nearest: the entry's path then starts elsewhere on the curve, which the invariant DTW
-does not count (`engine.synthesis.turning.nearest_any_start`: exact, pruned by a bound).
+does not count (`engine.synthesis.nearest.nearest_any_start`: exact, pruned by a bound).
 
 Rows (`decode`, `neighbours`) are curve-major, as for the model (curve c owns n[c]
 consecutive rows), taken in order, each an entry no earlier row of its curve took (entries
@@ -73,7 +73,8 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.turning import HARMONICS, check_shifts, magnitudes, query_forms, shortlists_by_slice, turn_points
+from engine.synthesis.nearest import HARMONICS, coefficients, magnitudes, shortlists_by_slice
+from engine.synthesis.turning import check_shifts, query_forms, turn_points
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
            "RetrievalGenerator", "build_database", "cache_path", "get_retrieval", "load_retrieval", "loaded"]
@@ -257,6 +258,7 @@ class RetrievalGenerator:
         lo, hi = self._slices[(True, -1)]
         self.mags = np.zeros((len(self.ctrl), HARMONICS), np.float32)  # start-point bounds; open rows: unused
         self.mags[lo:hi] = magnitudes(self.ctrl[lo:hi])
+        self.coef = coefficients(self.ctrl)  # the search's bound (engine.synthesis.nearest)
 
     def __len__(self) -> int:
         return len(self.closed)
@@ -313,7 +315,7 @@ class RetrievalGenerator:
                 forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), 1))
                 starts_at.append(int(shifts[c]) if cl[c] else 1)
         shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
-                                         keys, sizes, forms, starts_at, self.mags)
+                                         keys, sizes, forms, starts_at, self.coef, self.mags)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)

@@ -59,17 +59,19 @@ alignment's): the waiting process loads DTW from then on."""
 
 
 def compile_scoring() -> None:
-    """Compile (or load) the retrieval generator's distance kernel, then the DTW and alignment
+    """Compile (or load) the retrieval generator's distance and selection kernels, then the DTW and alignment
     kernels of a closed target's pool, with the argument types the pipeline gives them, on
     tiny inputs and without the simulator (what `warm_up` runs in a second process while it
     compiles the simulator). Prints DTW_READY before the alignment's."""
     from engine.metrics.dtw import dtw_batch
     from engine.synthesis.alignment import align_batch
+    from engine.synthesis.nearest import smallest
     from engine.synthesis.pool import read_only
     from engine.synthesis.turning import turned_distances
 
     ones = np.ones((1, 2), np.float32)
     turned_distances(ones, ones, ones[0], np.empty_like(ones))  # a hybrid pool's first decode
+    smallest(ones[0], 1)
 
     target = read_only(_circle())
     traj = read_only(_circle()[::3] * np.array([1.2, 0.8]) + 0.1)
