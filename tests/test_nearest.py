@@ -67,7 +67,8 @@ def test_nearest_turned_equals_the_exhaustive_search(monkeypatch, spare):
         x = rows(rng, 3000)
         sq = np.einsum("ij,ij->i", x, x)
         queries = np.concatenate([rows(rng, 3), x[[17, 400]] * 1.01, x[[9]]]).astype(np.float64)
-        sizes = [1, 12, 60, 5, 30, 3]
+        sizes = [1, 12, 60, 5, 30, 3, 0]
+        queries = np.concatenate([queries, queries[:1]])
         got = nearest_turned(x, sq, coefficients(x), queries, sizes)
         want = nearest_turned_exhaustive(x, sq, queries, sizes)
         for (gi, gd, gt), (wi, wd, wt) in zip(got, want):
@@ -127,3 +128,4 @@ def test_smallest_is_the_k_smallest_by_value_then_index():
         assert smallest(v, k).tolist() == want.tolist()
     v = np.array([3.0, 1.0, 2.0, 1.0, 1.0], np.float32)
     assert smallest(v, 2).tolist() == [1, 3] and smallest(v, 4).tolist() == [1, 2, 3, 4]
+    assert smallest(v, 0).tolist() == [] and smallest(v[:0], 3).tolist() == []

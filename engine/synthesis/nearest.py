@@ -42,11 +42,13 @@ _SPARE = 32  # rows `nearest_turned` compares first beyond twice the shortlist
 @njit(cache=True, nogil=True)
 def smallest(v, k):
     """(k,) int64: the indices of the k smallest values of v (N,) (ties: the lower index),
-    ascending; all N when k >= N. One pass with a max-heap of k (value, index) pairs:
+    ascending; all N when k >= N, none when k <= 0. One pass with a max-heap of k (value, index) pairs:
     about N comparisons, where a full `np.argpartition` sorts out every element."""
     n = v.shape[0]
     if k >= n:
         return np.arange(n)
+    if k <= 0:
+        return np.arange(0)
     heap = np.arange(k)  # indices; heap[0] holds the largest (value, index) of those kept
     for start in range(k // 2 - 1, -1, -1):
         _sift(v, heap, start, k)
@@ -95,13 +97,7 @@ def nearest_turned_exhaustive(x: np.ndarray, sq: np.ndarray, queries: np.ndarray
         turned_distances(q32 @ x.T, perps[b:block.stop].astype(np.float32) @ x.T, sq, approx)
         for r, q in enumerate(block):
             k = min(int(sizes[q]), len(x))
-            part = smallest(approx[r], k)
-            xs = x[part].astype(np.float64)
-            _, turn = best_turn(xs @ queries[q], xs @ perps[q])
-            diff = turn_points(xs.reshape(-1, 64, 2), turn).reshape(len(part), -1) - queries[q][None, :]
-            d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-            order = np.lexsort((part, d))
-            out.append((part[order], d[order], turn[order]))
+            out.append(_reranked(x, queries[q], queries[q][None], smallest(approx[r], k)))
     return out
 
 
@@ -131,8 +127,8 @@ def _pruned(bound: np.ndarray, k: int, x, sq, forms32, perps32, margin: float, f
     allowance): the `first` rows of smallest bound are compared, then every row whose bound is
     below the k-th smallest value found, and no other (none of them can be among the k)."""
     n = len(bound)
-    if k >= n:
-        return np.arange(n)
+    if k >= n or k <= 0:
+        return np.arange(min(max(k, 0), n))
     rows = smallest(bound, max(first, k))
     approx = _approx(x, sq, forms32, perps32, rows)
     more = bound < np.partition(approx, k - 1)[k - 1] + margin
@@ -192,6 +188,8 @@ def _rolled(q: np.ndarray, shifts: int) -> np.ndarray:
 def _reranked(x, q, forms, part) -> tuple:
     """(part, distances, turns) sorted by (distance, index): each row of x[part] at its nearest
     form (S, 128) and best turn, the distance from its explicitly turned points (float64)."""
+    if not len(part):
+        return part, np.empty(0), np.empty(0)
     xs = x[part].astype(np.float64)
     s, _ = best_turn(xs @ forms.T, xs @ perp(forms).T)  # (k, S)
     f = np.argmin(np.einsum("ij,ij->i", forms, forms)[None, :] - 2.0 * s, axis=1)
