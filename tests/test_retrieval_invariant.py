@@ -131,3 +131,23 @@ def test_an_open_target_run_backwards_finds_its_mechanism(small_default):
     floor = engine.dtw(inv.target, target, invariant=True)  # the path itself against its 200 points
     assert own(inv) and min(c.dtw for c in own(inv)) == pytest.approx(floor, abs=0.02)
     assert not own(plain)
+
+
+def test_start_shifts_are_not_used_on_the_open_entries_a_type_falls_back_to(gen, monkeypatch):
+    """A closed query whose type has no closed entries is matched among that type's open
+    entries (`_slice`); start points are a closed entry's notion, so start_shifts leaves that
+    match as it is, even when the any-start search's first pass is cut short (its bound is
+    only computed for closed entries)."""
+    from engine.synthesis import nearest
+
+    t = int(gen.type_idx[np.flatnonzero(gen.closed)[0]])
+    keep = ~(gen.closed & (gen.type_idx == t))
+    arrays = {"ctrl": gen.ctrl[keep].reshape(-1, 64, 2), "closed": gen.closed[keep],
+              "type_idx": gen.type_idx[keep], "tokens": gen.tokens[keep], "joints": gen.joints[keep]}
+    sub = rt.RetrievalGenerator(arrays)
+    monkeypatch.setattr(nearest, "_FIRST", 4)
+    q = _q(gen, int(np.flatnonzero(gen.closed)[0])) * 1.01
+    idx, d = sub.neighbours(q, [True], 5, temperature=0, type_prefix=t, start_shifts=64)
+    assert np.all(~sub.closed[idx]) and np.all(sub.type_idx[idx] == t)
+    want = sub.neighbours(q, [True], 5, temperature=0, type_prefix=t)
+    assert idx.tolist() == want[0].tolist() and np.allclose(d, want[1], rtol=0, atol=0)

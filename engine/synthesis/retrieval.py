@@ -31,7 +31,8 @@ closed queries keep their direction (measured: README). With `start_shifts` S (p
 closed query is also compared at S evenly spaced start points (its periodic control points
 rolled by multiples of 64 / S: exactly the fit of the curve started there), each entry at
 the nearest: the entry's path then starts elsewhere on the curve, which the invariant DTW
-does not count (`engine.synthesis.nearest.nearest_any_start`: exact, pruned by a bound).
+does not count (`engine.synthesis.nearest.nearest_any_start`: exact, pruned by a bound; only
+among closed entries: a type without them falls back to its open ones, matched as they are).
 
 Rows (`decode`, `neighbours`) are curve-major, as for the model (curve c owns n[c]
 consecutive rows), taken in order, each an entry no earlier row of its curve took (entries
@@ -73,7 +74,7 @@ import numpy as np
 from engine.atomic import atomic_open
 from engine.model import tokens
 from engine.runtime import cache_root
-from engine.synthesis.nearest import HARMONICS, coefficients, magnitudes, shortlists_by_slice
+from engine.synthesis.nearest import coefficients, magnitudes, shortlists_by_slice
 from engine.synthesis.turning import check_shifts, query_forms, turn_points
 
 __all__ = ["CHUNK", "CRANK_POOL", "DEFAULT_N", "DEFAULT_TOP_K", "KEY", "SEED", "VERSION",
@@ -255,9 +256,7 @@ class RetrievalGenerator:
             self._slices[(c, -1)] = (int(edges[base]), int(edges[base + tokens.N_TYPES]))
             for t in range(tokens.N_TYPES):
                 self._slices[(c, t)] = (int(edges[base + t]), int(edges[base + t + 1]))
-        lo, hi = self._slices[(True, -1)]
-        self.mags = np.zeros((len(self.ctrl), HARMONICS), np.float32)  # start-point bounds; open rows: unused
-        self.mags[lo:hi] = magnitudes(self.ctrl[lo:hi])
+        self.mags = magnitudes(self.ctrl[:self._slices[(True, -1)][1]])  # the closed entries' (first)
         self.coef = coefficients(self.ctrl)  # the search's bound (engine.synthesis.nearest)
 
     def __len__(self) -> int:
@@ -313,7 +312,7 @@ class RetrievalGenerator:
                 keys.append(self._slice(bool(cl[c]), int(t)))
                 sizes.append(len(g_rows) + window)
                 forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), 1))
-                starts_at.append(int(shifts[c]) if cl[c] else 1)
+                starts_at.append(int(shifts[c]) if self.closed[keys[-1][0]] else 1)  # a closed slice only
         shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
                                          keys, sizes, forms, starts_at, self.coef, self.mags)
 
