@@ -128,7 +128,7 @@ def _pruned(bound: np.ndarray, k: int, x, sq, forms32, perps32, margin: float, f
     below the k-th smallest value found, and no other (none of them can be among the k)."""
     n = len(bound)
     if k >= n or k <= 0:
-        return np.arange(min(max(k, 0), n))
+        return np.arange(n if k >= n else 0)
     rows = smallest(bound, max(first, k))
     approx = _approx(x, sq, forms32, perps32, rows)
     more = bound < np.partition(approx, k - 1)[k - 1] + margin
@@ -225,23 +225,23 @@ def nearest_any_start(x: np.ndarray, sq: np.ndarray, mag: np.ndarray, queries: n
     return out
 
 
-def shortlists_by_slice(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, keys: list, sizes: list,
-                        forms: list | None = None, shifts: list | None = None,
-                        coef: np.ndarray | None = None, mag: np.ndarray | None = None) -> list[tuple]:
+def shortlists_by_slice(x: np.ndarray, sq: np.ndarray, coef: np.ndarray, mag: np.ndarray, queries: np.ndarray,
+                        keys: list, sizes: list, forms: list | None = None,
+                        shifts: list | None = None) -> list[tuple]:
     """Per query q (rows of queries (Q, 128) float64): (row indices of x, distances, turns) of
     its sizes[q] nearest rows in the slice keys[q] = (lo, hi) of x (N, 128) float32 (sq (N,)
-    their squared norms) up to a turn, sorted by (distance, index). forms[q]: (V, 128) other
-    forms of query q (`query_forms` run backwards), each row at the nearest of them all.
-    shifts[q] > 1: a closed query compared at that many start points (`nearest_any_start`,
-    mag: `magnitudes(x)`); the others by `nearest_turned` (coef: `coefficients(x)`; None:
-    `nearest_turned_exhaustive`)."""
+    their squared norms) up to a turn, sorted by (distance, index), by `nearest_turned` (coef:
+    `coefficients(x)`). forms[q]: (V, 128) other forms of query q (`query_forms` run
+    backwards), each row at the nearest of them all. shifts[q] > 1: a closed query compared
+    at that many start points among closed rows (`nearest_any_start`; mag: `magnitudes` of
+    the rows up to the last closed one)."""
     owners = [q for q, v in enumerate(forms or []) for _ in range(len(v))]
     shifts = [1] * len(queries) if shifts is None else [int(v) for v in shifts]
     if owners:
         more = np.concatenate([v for v in forms if len(v)])
-        lists = shortlists_by_slice(x, sq, np.concatenate([queries, more]), keys + [keys[q] for q in owners],
-                                    sizes + [sizes[q] for q in owners], None,
-                                    shifts + [shifts[q] for q in owners], coef, mag)
+        lists = shortlists_by_slice(x, sq, coef, mag, np.concatenate([queries, more]),
+                                    keys + [keys[q] for q in owners], sizes + [sizes[q] for q in owners],
+                                    None, shifts + [shifts[q] for q in owners])
         others: dict[int, list] = {}
         for q, other in zip(owners, lists[len(queries):]):
             others.setdefault(q, []).append(other)
@@ -254,8 +254,6 @@ def shortlists_by_slice(x: np.ndarray, sq: np.ndarray, queries: np.ndarray, keys
         want = [sizes[q] for q in qs]
         if any_start:
             found = nearest_any_start(x[lo:hi], sq[lo:hi], mag[lo:hi], queries[qs], want, [shifts[q] for q in qs])
-        elif coef is None:
-            found = nearest_turned_exhaustive(x[lo:hi], sq[lo:hi], queries[qs], want)
         else:
             found = nearest_turned(x[lo:hi], sq[lo:hi], coef[lo:hi], queries[qs], want)
         for q, (part, d, turn) in zip(qs, found):

@@ -313,8 +313,8 @@ class RetrievalGenerator:
                 sizes.append(len(g_rows) + window)
                 forms.append(query_forms(q[c], bool(cl[c]), bool(either_direction), 1))
                 starts_at.append(int(shifts[c]) if self.closed[keys[-1][0]] else 1)  # a closed slice only
-        shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, np.array(queries).reshape(len(queries), -1),
-                                         keys, sizes, forms, starts_at, self.coef, self.mags)
+        shortlists = shortlists_by_slice(self.ctrl, self.sqnorm, self.coef, self.mags,
+                                         np.array(queries).reshape(len(queries), -1), keys, sizes, forms, starts_at)
 
         rng = np.random.default_rng(seed) if temperature > 0 else None
         index = np.zeros(n_rows, np.int64)
