@@ -78,6 +78,62 @@ def test_invariant_equals_bruteforce_paper_size():
         assert abs(dtw(t, c, invariant=True) - dtw_invariant_bruteforce(t, c)) <= 1e-12
 
 
+def test_invariant_equals_bruteforce_on_independent_smooth_pairs():
+    # unrelated random shapes: many shifts and both directions come close, so the bounds per
+    # shift and the narrow bands of the subtrees (anti-diagonals without cells) all matter
+    bad = []
+    for seed in range(24):
+        rng = np.random.default_rng(seed)
+        t, c = closed_curve(rng, 120, noise=0.01), closed_curve(rng, 200, noise=0.01)
+        fast, slow = dtw(t, c, invariant=True), dtw_invariant_bruteforce(t, c)
+        if abs(fast - slow) > 1e-12 * slow:
+            bad.append((seed, fast, slow))
+    assert not bad
+
+
+def test_bounds_per_shift_are_below_every_shift():
+    """The relaxed bound of the whole cycle and of subtrees of pivots, read per shift (prof), is
+    at most that shift's exact value, in the bands the recursion uses (between the solved
+    paths of two pivots), swept by rows and by anti-diagonals alike."""
+    from engine.metrics import dtw_band as B
+    from engine.metrics import dtw_invariant as inv
+    from engine.metrics import dtw_kernels as ker
+
+    rng = np.random.default_rng(5)
+    g = inv.LANES + 1
+    for n, m, noise in [(60, 110, 0.01), (45, 140, 0.2)]:
+        t, c = closed_curve(rng, n), closed_curve(rng, m, noise=noise)
+        _, tx, ty, cx, cy = ker.prepare(t, c)
+        for x, y in ((cx, cy), (cx[::-1].copy(), cy[::-1].copy())):
+            exact = np.empty(m)
+            ker.bruteforce_values(tx, ty, x, y, exact)
+            lo, hi = inv.path_store(n, m)
+            work = inv.scratch(n, m)
+            vals = np.empty(m)
+            v0 = inv.cyclic_start(tx, ty, x, y, lo, hi, work)
+            inv.cyclic_finish(tx, ty, x, y, vals, v0, np.inf, False, -np.inf, False, lo, hi, work, np.empty(m))
+            cx2, cy2, rx, ry = inv._doubled(x, y)
+            n_piv = lo.shape[0] - 1
+            L, R = np.empty(n, np.int64), np.empty(n, np.int64)
+            for ua in range(n_piv):
+                for ub in range(ua + 1, n_piv + 1):
+                    a, b = min(ua * g, m), min(ub * g, m)
+                    if b - a < 2:
+                        continue
+                    inv._band_between(lo, hi, ua, ub, a, b, m, L, R)
+                    C = np.empty(2 * m + 1)
+                    B.coverage(tx, ty, cx2, cy2, a, b, L, R, C)
+                    for bound in (np.inf, 1.02 * exact[a + 1:b].min()):
+                        p_d, p_r = np.empty(m), np.empty(m)
+                        B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, np.empty(3 * (n + 2)), bound, p_d)
+                        B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, np.empty(2 * (2 * m + 1)), bound, p_r)
+                        np.testing.assert_array_equal(p_d[a + 1:b], p_r[a + 1:b])
+                        below = exact[a + 1:b] <= bound  # a shift above the bound may get +inf
+                        assert (p_d[a + 1:b][below] <= exact[a + 1:b][below]).all(), (ua, ub, bound)
+                        above = p_d[a + 1:b][~below]
+                        assert ((above <= exact[a + 1:b][~below]) | (above == np.inf)).all()
+
+
 def test_open_candidate_is_min_over_directions():
     rng = np.random.default_rng(8)
     t = rng.normal(size=(30, 2))
@@ -102,18 +158,22 @@ def test_align_reproduces_value():
 
 
 def _random_path(rng, n, s, m):
-    """Per-row column intervals (lo, hi) of a random monotone path (0, s) -> (n - 1, s + m - 1)."""
-    steps = rng.permutation(np.r_[np.zeros(n - 1, int), np.ones(m - 1, int)])  # 0: down, 1: right
+    """Per-row column intervals (lo, hi) of a random monotone path (0, s) -> (n - 1, s + m - 1),
+    with diagonal steps (which leave an anti-diagonal of a narrow band without cells)."""
+    n_diag = int(rng.integers(0, min(n, m)))
+    steps = rng.permutation(np.r_[np.zeros(n - 1 - n_diag, int), np.ones(m - 1 - n_diag, int),
+                                  np.full(n_diag, 2)])  # 0: down, 1: right, 2: diagonal
     lo = np.empty(n, np.int64)
     hi = np.empty(n, np.int64)
     i, j = 0, s
     lo[0] = s
     for step in steps:
-        if step:
+        if step == 1:
             j += 1
         else:
             hi[i] = j
             i += 1
+            j += step // 2
             lo[i] = j
     hi[i] = j
     return lo, hi
@@ -147,10 +207,20 @@ def test_band_sweeps_by_rows_and_diagonals_agree(n, m):
         B.coverage(tx, ty, cx2, cy2, a, b, L, R, C)
         exact = None
         for bound in (np.inf, 0.5 * v_d, 2 * v_d):  # a finite bound may abandon: +inf
-            lb_d = B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, np.empty(3 * (n + 2)), bound)
-            lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, np.empty(2 * (2 * m + 1)), bound)
+            p_d, p_r = np.full(m, np.nan), np.full(m, np.nan)
+            lb_d = B.relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, np.empty(3 * (n + 2)), bound, p_d)
+            lb_r = B.relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, np.empty(2 * (2 * m + 1)), bound, p_r)
             exact = lb_d if exact is None else exact
-            assert exact <= v_d and lb_d == lb_r == exact or (exact > bound and np.inf in (lb_d, lb_r))
+            assert lb_d == lb_r
+            assert exact <= v_d and lb_d == exact or (exact > bound and lb_d == np.inf)
+            # the bound per shift: its minimum is the bound; +inf where the end is missed or above
+            # `bound` (all +inf when the call returns +inf); the two sweeps agree
+            np.testing.assert_array_equal(p_d, p_r)
+            assert np.isnan(p_d[: a + 1]).all() and np.isnan(p_d[b:]).all()
+            ends = np.arange(a + 1, b) + m - 1  # each shift's end column
+            inside = (ends >= max(L[-1], a + m)) & (ends <= R[-1])
+            assert (p_d[a + 1:b][~inside] == np.inf).all()
+            assert p_d[a + 1:b].min() == lb_d
 
 
 def test_ragged_invariant_batch_shares_scratch():
@@ -271,7 +341,8 @@ def _takes_other_direction_first(t, c):
     a = 1 if dirs[1][0] < dirs[0][0] else 0
     _, sx, sy, lo, hi = dirs[1 - a]
     vals = np.empty(m)
-    lb = inv.cyclic_finish(tx, ty, sx, sy, vals, dirs[1 - a][0], dirs[a][0], True, -np.inf, True, lo, hi, work)
+    lb = inv.cyclic_finish(tx, ty, sx, sy, vals, dirs[1 - a][0], dirs[a][0], True, -np.inf, True, lo, hi, work,
+                           np.empty(m))
     return lb < ker._SWAP * dirs[a][0]
 
 

@@ -6,8 +6,9 @@ inside a band by anti-diagonals (vectorized along each diagonal; a fixed cost pe
 and `band_rows` by rows (no per-diagonal cost, but a serial dependency along each row: the
 cheaper one on narrow bands); both keep the whole band for `backtrack`. `relaxed_bound` and
 `relaxed_bound_rows` are the same two sweeps of the subtree lower bound (start and end free,
-plus the `coverage` term), keeping two or three lines only. The caller picks the sweep by the band's cell count; the
-values are identical (every cell is min(three neighbours) + distance, whatever the order).
+plus the `coverage` term, read at each end as a bound per shift), keeping two or three lines
+only. The caller picks the sweep by the band's cell count; the values are identical (every
+cell is min(three neighbours) + distance, whatever the order).
 """
 
 from __future__ import annotations
@@ -15,9 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-ABANDON_EVERY = 8  # the DPs that may abandon test for it every this many rows / diagonals
-
-__all__ = ["ABANDON_EVERY", "backtrack", "band_dp", "band_rows", "coverage", "min3", "relaxed_bound",
+__all__ = ["backtrack", "band_dp", "band_rows", "coverage", "min3", "relaxed_bound",
            "relaxed_bound_rows", "slack"]
 
 
@@ -206,9 +205,34 @@ def slack(total, v):
     return 1e-10 * (total + abs(v))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _abandoned(prof, a, b):
+    """+inf, with prof[k] = +inf for a < k < b: a relaxed bound that stopped above its bound."""
+    for k in range(a + 1, b):
+        prof[k] = np.inf
+    return np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _live_limit(total, bound):
+    """The largest cost, less the coverage still to be credited (which never decreases along a
+    path: each column's own cell costs at least the band's cheapest cell of it), of a
+    relaxed-bound cell that can still lead to an end within `bound`: c with
+    c - 2 slack(total, c) <= bound, i.e. bound plus twice the rounding margin of `slack`
+    (rounded up; +inf for an infinite bound). Bounds are never negative."""
+    return (bound + 2e-10 * total) / (1.0 - 2e-10) * (1.0 + 1e-15)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _credit(C, j, w0):
+    """The coverage credit C[j + 1] of column j (0 left of the window, where C is not set)."""
+    return C[j + 1] if j + 1 > w0 else 0.0
+
+
 @njit(cache=True, nogil=True)
-def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound):
-    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`.
+def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound, prof):
+    """Lower bound on the squared DTW of every shift a < k < b, or +inf once it exceeds `bound`;
+    prof[k] for a < k < b: a lower bound on shift k alone (the ends restricted to its own).
 
     The band DP over [L[i], R[i]] with the start free in columns a + 1 .. b - 1 of row 0 and
     the end free in columns a + m .. b + m - 2 of row n - 1 (a superset of each shift's
@@ -216,12 +240,18 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound):
     C[s + m] - C[e + 1] (`coverage`), the band's cheapest cells of the columns it misses out
     of the m that a shift's path covers (zero for a shift's own path: s = k, e = k + m - 1).
     Without it the free ends let a path skip much of the candidate. The minimum is at most
-    every shift's value; the rounding of the extra terms is covered by `slack`. Swept by
-    anti-diagonals like `band_dp` (the inner loop vectorizes; three diagonals are kept).
-    Every ABANDON_EVERY diagonals past the last start cell and before the first end cell,
-    it stops with +inf if two consecutive diagonals (which every path crosses) exceed
-    `bound` + C[e + 1] for every end e (costs never decrease along a path).
-    rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch.
+    every shift's value; the rounding of the extra terms is covered by `slack`. The same DP
+    read at one end e gives prof[e - m + 1]: the paths ending where shift e - m + 1 ends (its
+    own among them), whatever their start, so a lower bound on that shift alone.
+
+    Swept by anti-diagonals like `band_dp` (the inner loop vectorizes; three diagonals are
+    kept), each diagonal only between its first and last live cells (`_live_limit`: a cell whose
+    cost less the coverage still to be credited exceeds `bound` leads to no end within it;
+    a live cell's cheapest neighbour is live, so the live cells of a diagonal lie within one
+    row of the live ones of the two before, and every value at most `bound` is computed
+    exactly). An end that no live path reaches gets prof +inf, and the call returns +inf,
+    every prof +inf, once no live cell is left: each then exceeds `bound`.
+    rx, ry: (2m,) doubled candidate, reversed; diag: (3 * (n + 2),) scratch; prof: (m,).
     """
     n = tx.shape[0]
     W = rx.shape[0]
@@ -229,57 +259,78 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound):
     inf = np.inf
     st = uint64(n + 2)
     one = uint64(1)
+    total = C[b + m - 1]
+    w0 = a + m + 1
+    limit = _live_limit(total, bound)
     for i in range(3 * (n + 2)):
         diag[i] = inf
+    for k in range(a + 1, b):
+        prof[k] = inf  # an end that no live path reaches
     e_lo = max(a + m, L[n - 1])
     e_hi = min(b + m - 2, R[n - 1])
     lb = inf
     ilo = 0
     ihi = 0
+    lo1 = n  # first and last live rows of the previous diagonal and the one before (none: n, -1)
+    hi1 = -1
+    lo2 = n
+    hi2 = -1
+    top = 0  # the last row computed on the previous diagonal
     c0 = uint64(0)  # this diagonal, the previous one, the one before
     c1 = uint64(1)
     c2 = uint64(2)
     for k in range(L[0], n + e_hi):
         ilo, ihi = _diagonal_rows(L, R, k, ilo, ihi)
-        b0 = c0 * st + uint64(ilo)  # slot of cell ilo - 1 on this diagonal
-        _diagonal_step(tx, ty, rx, ry, diag, b0, c1 * st + uint64(ilo), c2 * st + uint64(ilo), k, ilo, ihi)
-        if ilo == 0 and k < b:  # a free start cell (0, k)
+        if k >= b and lo1 == n and lo2 == n:  # no live cell on the last two diagonals, no start to come
+            break
+        lo = ilo if k < b else max(ilo, min(lo1, lo2 + 1))
+        hi = min(ihi, max(hi1, hi2) + 1, top + 1) if k > L[0] else ihi  # lo > hi: nothing (a diagonal step)
+        b0 = c0 * st + uint64(lo)  # slot of cell lo - 1 on this diagonal
+        _diagonal_step(tx, ty, rx, ry, diag, b0, c1 * st + uint64(lo), c2 * st + uint64(lo), k, lo, hi)
+        if lo == 0 and k < b:  # a free start cell (0, k)
             ex = tx[0] - rx[W - 1 - k]
             ey = ty[0] - ry[W - 1 - k]
             v = C[k + m] + (ex * ex + ey * ey)
             w = diag[b0 + one]
             diag[b0 + one] = v if v < w else w
-        if ihi == n - 1 and k >= n - 1 + e_lo:  # a free end cell (n - 1, k - n + 1)
+        top = hi
+        live_lo = lo
+        while live_lo <= hi and not diag[c0 * st + uint64(live_lo + 1)] - _credit(C, k - live_lo, w0) <= limit:
+            live_lo += 1
+        live_hi = hi
+        while live_hi >= live_lo and not diag[c0 * st + uint64(live_hi + 1)] - _credit(C, k - live_hi, w0) <= limit:
+            live_hi -= 1
+        if live_lo > live_hi:
+            live_lo = n
+            live_hi = -1
+        lo2, hi2, lo1, hi1 = lo1, hi1, live_lo, live_hi
+        if live_hi == n - 1 and k >= n - 1 + e_lo:  # a live free end cell (n - 1, k - n + 1)
             v = diag[c0 * st + uint64(n)] - C[k - n + 2]
             lb = v if v < lb else lb
-        elif k >= b and k < n - 1 + e_lo and (k - b) % ABANDON_EVERY == 0:
-            low = inf
-            for i in range(max(ilo - 1, 0), ihi + 1):
-                v = diag[c0 * st + uint64(i + 1)]
-                w = diag[c1 * st + uint64(i + 1)]
-                v = v if v < w else w
-                low = v if v < low else low
-            if low - C[e_hi + 1] - slack(C[b + m - 1], low) > bound:
-                return inf
+            prof[k - n + 2 - m] = v - slack(total, v)
         tmp = c2
         c2 = c1
         c1 = c0
         c0 = tmp
-    return lb - slack(C[b + m - 1], lb)
+    if lb == inf:
+        return _abandoned(prof, a, b)
+    return lb - slack(total, lb)
 
 
 @njit(cache=True, nogil=True)
-def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound):
-    """`relaxed_bound` swept by rows (the same value); stops with +inf as soon as a whole row
-    exceeds `bound` + C[e + 1] for every end e. cx2, cy2: (2m,) doubled candidate; rows: flat
-    (2 * (2m + 1),) scratch.
+def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound, prof):
+    """`relaxed_bound` swept by rows (the same value and prof); every cell is computed, and it
+    stops with +inf as soon as a whole row holds no live cell (`_live_limit`). cx2, cy2: (2m,)
+    doubled candidate; rows: flat (2 * (2m + 1),) scratch; prof: (m,).
     """
     n = tx.shape[0]
     W = cx2.shape[0]
     m = W // 2
     st = W + 1  # one row; column j of row r is slot r * st + j + 1
     inf = np.inf
-    cend = C[min(b + m - 2, R[n - 1]) + 1]  # the largest coverage credit of an end
+    total = C[b + m - 1]
+    w0 = a + m + 1
+    limit = _live_limit(total, bound)
     rows[L[0]] = inf
     low = inf
     v = inf
@@ -290,9 +341,12 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound):
             v = v if v < C[j + m] else C[j + m]
         v = v + (ex * ex + ey * ey)
         rows[j + 1] = v
-        low = v if v < low else low
-    if low - cend - slack(C[b + m - 1], low) > bound:
-        return inf
+        c = v - _credit(C, j, w0)
+        low = c if c < low else low
+    for k in range(a + 1, b):
+        prof[k] = inf
+    if not low <= limit:
+        return _abandoned(prof, a, b)
     for i in range(1, n):
         pb = ((i - 1) & 1) * st
         cb = (i & 1) * st
@@ -313,12 +367,17 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound):
             ey = y0 - cy2[base + ut]
             v = min3(rows[up + ut + uint64(1)], rows[up + ut], v) + (ex * ex + ey * ey)
             rows[cur + ut] = v
-            low = v if v < low else low
-        if low - cend - slack(C[b + m - 1], low) > bound:
-            return inf
+            c = v - _credit(C, L[i] + t, w0)
+            low = c if c < low else low
+        if not low <= limit:
+            return _abandoned(prof, a, b)
     o = ((n - 1) & 1) * st
     lb = inf
     for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
         v = rows[o + j + 1] - C[j + 1]
-        lb = v if v < lb else lb
-    return lb - slack(C[b + m - 1], lb)
+        if v <= limit:
+            lb = v if v < lb else lb
+            prof[j - m + 1] = v - slack(total, v)
+    if lb == inf:
+        return _abandoned(prof, a, b)
+    return lb - slack(total, lb)

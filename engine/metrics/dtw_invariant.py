@@ -24,146 +24,54 @@ additions on tied paths (~1e-15 relative; in practice bit-identical).
 
 Speed-ups that keep it exact. (1) Only "pivot" shifts 0, 17, 34, ... go through the
 recursion (band DP + backtrack); the 16 shifts between two solved pivots share their band
-and run as one row-order DP with one SIMD lane per shift (`_leaf_lanes`). (2) Before a
-subtree is solved, its relaxed bound (`engine.metrics.dtw_band.relaxed_bound`: its band DP
+and run as one row-order DP with one SIMD lane per shift (`leaf_lanes`). (2) Bounds per
+shift. The relaxed bound of a subtree (`engine.metrics.dtw_band.relaxed_bound`: its band DP
 with the start and end free within the subtree's shifts, a superset of their paths, plus the
 cheapest cost of covering the candidate columns that a path with free ends misses, which is
-zero for a shift's own path; less a margin for rounding) is compared with the best value
-found so far, and a subtree whose bound is strictly larger is skipped. Without the coverage
-term the free ends let a path skip much of the candidate and the bound of a wide subtree is
-weak (about half the best value); with it the bound of the whole cycle is within a few
-percent of the direction's minimum. Subtrees of at most _PRUNE_SPAN pivot gaps are tested,
-and every subtree, the whole cycle first, when the bound passed in (the other direction's
-best so far) is below the direction's first value. (3) The band DPs (`engine.metrics.dtw_band`)
-sweep a band of fewer than _ROW_CELLS cells by rows and a wider one by anti-diagonals (the
-paths of nearby shifts mostly coincide, so most bands are a few cells wide; a diagonal sweep
-pays a fixed cost on each of the n + m - 1 diagonals); both give the same values. The
-invariant caller (`engine.metrics.dtw_kernels.invariant_into`) rolls each direction so that
-its shift 0 starts at the candidate point nearest the target's start and runs `cyclic_start`
-of both directions first. Call A the direction with the smaller first value v0 and B the
-other: B's whole-cycle bound (`cyclic_finish` with `only_bound`, against v0 of A) decides
-the order. If it is clearly below A's v0, B finishes first (`cyclic_finish` with v0 of A
-as its bound and the bound passed in, not computed again), then A with the best value so
-far; otherwise A first, then B, whose whole cycle is skipped without another DP if its
-bound exceeds A's best. Both orders are exact: a shift is only ever dropped when its bound
-is strictly above a value computed in one of the directions (the bound passed in is A's v0
-or the best value of the direction finished first). Memory: O(n (n + m)) for the
+zero for a shift's own path; less a margin for rounding) read at each end column is a lower
+bound on the one shift that ends there. The whole cycle's, computed first, bounds every
+shift (prof); with the coverage term it is within a few percent of a shift's value near the
+minimum and far above it elsewhere, so it leaves only a few shifts near the minimum. A
+subtree whose shifts all have bounds strictly above the best value so far is skipped, one of
+at most _TIGHTEN pivot gaps first gets bounds of its own (its band is narrower, its bounds
+tighter), a subtree is split next to the shifts left (`_split`), and a leaf only solves the
+span of its shifts left. The bound's DP only sweeps the cells that can still end within the
+best value (`relaxed_bound`). Without the coverage term the free ends let a path skip much
+of the candidate and the bounds are weak (about half the best value). (3) The band DPs
+(`engine.metrics.dtw_band`) sweep a band of fewer than _ROW_CELLS cells by rows and a wider
+one by anti-diagonals (the paths of nearby shifts mostly coincide, so most bands are a few
+cells wide; a diagonal sweep pays a fixed cost on each of the n + m - 1 diagonals); both give
+the same values. The invariant caller (`engine.metrics.dtw_kernels.invariant_into`) rolls
+each direction so that its shift 0 starts at the candidate point nearest the target's start
+and runs `cyclic_start` of both directions first. Call A the direction with the smaller
+first value v0 and B the other: B's whole-cycle bound (`cyclic_finish` with `only_bound`,
+against v0 of A, keeping B's bounds per shift) decides the order. If it is clearly below A's
+v0, B finishes first (`cyclic_finish` with v0 of A as its bound and the bound passed in, not
+computed again), then A with the best value so far; otherwise A first, then B, whose whole
+cycle is skipped without another DP if its bound exceeds A's best. Both orders are exact: a
+shift is only ever dropped when its bound is strictly above a value computed in one of the
+directions (the bound passed in is A's v0 or the best value of the direction finished
+first). Memory: O(n (n + m)) for the
 invariant kernel, in one `scratch` per call (a batch shares one).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, uint64
+from numba import njit
 
 from engine.metrics.dtw_band import (
-    ABANDON_EVERY,
     backtrack,
     band_dp,
     band_rows,
     coverage,
-    min3,
     relaxed_bound,
     relaxed_bound_rows,
 )
+from engine.metrics.dtw_lanes import LANES, leaf_lanes
 
-_LANES = 16  # shifts solved together at the leaves of the cyclic recursion
-_PRUNE_SPAN = 8  # subtrees of at most this many pivot gaps are tried against a bound
 _ROW_CELLS = 4000  # bands of fewer cells are swept by rows, wider ones by anti-diagonals
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _row_low(rows, cb, lo, hi, acc, nl):
-    """The smallest cost of any lane in columns lo..hi of the `_leaf_lanes` row at slot cb
-    (acc: (_LANES,) scratch; nl == _LANES, opaque to the full unroller)."""
-    NL = _LANES
-    for l in range(NL):
-        acc[l] = np.inf
-    for j in range(lo, hi + 1):
-        co = uint64(cb + (j + 1) * NL)
-        for l in range(nl):
-            ul = uint64(l)
-            v = rows[co + ul]
-            w = acc[ul]
-            acc[ul] = v if v < w else w
-    low = np.inf
-    for l in range(NL):
-        low = acc[l] if acc[l] < low else low
-    return low
-
-
-@njit(cache=True, nogil=True)
-def _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
-    """vals[k] for the shifts a < k < b (at most _LANES) at once, one SIMD lane per shift.
-
-    Row-order DP over the band [L[i], R[i]] between the solved paths of shifts a and b;
-    lane l starts at (0, a + 1 + l), which alone makes it that shift's band DP (cells left
-    of the start stay +inf; cells right of its end column cannot reach the end cell).
-    Every ABANDON_EVERY rows, if all of the row's costs exceed `bound` the DP stops and the
-    shifts get +inf (costs never decrease along a path, in floating point too).
-    cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1) * _LANES,) scratch.
-    """
-    n = tx.shape[0]
-    W = cx2.shape[0]
-    m = W // 2
-    NL = _LANES
-    uNL = uint64(NL)
-    st = (W + 1) * NL  # one row
-    inf = np.inf
-    cnt = b - a - 1
-    ks = np.empty(NL, dtype=np.int64)
-    acc = np.empty(NL)
-    nl = rows.shape[0] // (2 * (W + 1))  # == NL, but opaque to the full unroller
-    for l in range(NL):
-        ks[l] = a + 1 + l if l < cnt else b - 1
-    # row 0 (slot of column j in row r: r * st + (j + 1) * NL, lanes innermost)
-    x0 = tx[0]
-    y0 = ty[0]
-    for l in range(NL):
-        rows[L[0] * NL + l] = inf  # column L[0] - 1
-    for j in range(L[0], R[0] + 1):
-        ex = x0 - cx2[j]
-        ey = y0 - cy2[j]
-        d = ex * ex + ey * ey
-        o = uint64((j + 1) * NL)
-        for l in range(NL):
-            ul = uint64(l)
-            left = 0.0 if ks[l] == j else rows[o - uNL + ul]
-            rows[o + ul] = left + d
-    for i in range(1, n):
-        pb = ((i - 1) & 1) * st  # row i - 1
-        cb = (i & 1) * st
-        for j in range(R[i - 1] + 1, R[i] + 1):  # read above the previous row's band
-            o = pb + (j + 1) * NL
-            for l in range(NL):
-                rows[o + l] = inf
-        o = pb + L[i - 1] * NL  # column L[i-1] - 1
-        for l in range(NL):
-            rows[o + l] = inf
-        o = cb + L[i] * NL  # column L[i] - 1 of this row
-        for l in range(NL):
-            rows[o + l] = inf
-        x0 = tx[i]
-        y0 = ty[i]
-        for j in range(L[i], R[i] + 1):
-            ex = x0 - cx2[j]
-            ey = y0 - cy2[j]
-            d = ex * ex + ey * ey
-            po = uint64(pb + (j + 1) * NL)
-            go = po - uNL
-            co = uint64(cb + (j + 1) * NL)
-            fo = co - uNL
-            for l in range(nl):  # runtime trip count: left to the loop vectorizer
-                ul = uint64(l)
-                rows[co + ul] = min3(rows[po + ul], rows[go + ul], rows[fo + ul]) + d
-        if i % ABANDON_EVERY == 0 and i < n - 1:
-            if _row_low(rows, cb, L[i], R[i], acc, nl) > bound:
-                for l in range(cnt):
-                    vals[a + 1 + l] = inf
-                return
-    o = ((n - 1) & 1) * st
-    for l in range(cnt):
-        vals[a + 1 + l] = rows[o + (ks[l] + m) * NL + l]
+_TIGHTEN = 8  # subtrees of at most this many pivot gaps get bounds of their own (narrower band)
 
 
 @njit(cache=True, nogil=True)
@@ -186,14 +94,15 @@ def _doubled(cx, cy):
 @njit(cache=True, nogil=True)
 def path_store(n, m):
     """(lo, hi): room for the paths of the pivots 0..n_piv (`cyclic_start`, `cyclic_finish`)."""
-    n_piv = (m + _LANES) // (_LANES + 1)  # pivot(u) = min(u * (_LANES + 1), m)
+    n_piv = (m + LANES) // (LANES + 1)  # pivot(u) = min(u * (LANES + 1), m)
     return np.empty((n_piv + 1, n), dtype=np.int64), np.empty((n_piv + 1, n), dtype=np.int64)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _scratch_sizes(n, m):
     """Lengths of `scratch`'s arrays for an (n,) target and (m,) candidate."""
-    return ((n + m) * (n + 2), _ROW_CELLS + 2 * m + n, 2 * (2 * m + 1) * _LANES, 3 * (n + 2), n, 2 * m + 1)
+    return ((n + m) * (n + 2), _ROW_CELLS + 2 * m + n, 2 * (2 * m + 1) * LANES, 3 * (n + 2), n, 2 * m + 1,
+            2 * m)
 
 
 @njit(cache=True, nogil=True)
@@ -201,18 +110,27 @@ def scratch(n, m):
     """The scratch arrays of `cyclic_start` / `cyclic_finish` for an (n,) target and (m,)
     candidate, allocated once by the caller (large blocks freed and allocated again can cost
     page faults): the diagonal-major band, the packed rows of a narrow band, the leaf rows,
-    the bound's diagonals, the band's row offsets, the coverage sums."""
+    the bound's diagonals, the band's row offsets, the coverage sums, the two directions'
+    bounds per shift (`profiles`)."""
     s = _scratch_sizes(n, m)
     return (np.empty(s[0]), np.empty(s[1]), np.empty(s[2]), np.empty(s[3]), np.empty(s[4], dtype=np.int64),
-            np.empty(s[5]))
+            np.empty(s[5]), np.empty(s[6]))
 
 
 @njit(cache=True, nogil=True)
 def scratch_for(work, n, m):
     """Views of a larger `scratch` sized exactly for an (n,) target and (m,) candidate."""
-    buf, rbuf, rows, diag, base, cov = work
+    buf, rbuf, rows, diag, base, cov, prof = work
     s = _scratch_sizes(n, m)
-    return buf[:s[0]], rbuf[:s[1]], rows[:s[2]], diag[:s[3]], base[:s[4]], cov[:s[5]]
+    return buf[:s[0]], rbuf[:s[1]], rows[:s[2]], diag[:s[3]], base[:s[4]], cov[:s[5]], prof[:s[6]]
+
+
+@njit(cache=True, nogil=True)
+def profiles(work, m):
+    """(forward, reversed): the (m,) views of `scratch` that hold each direction's bound per
+    shift (`cyclic_finish`'s prof)."""
+    prof = work[6]
+    return prof[:m], prof[m:2 * m]
 
 
 @njit(cache=True, nogil=True)
@@ -249,14 +167,58 @@ def _band_between(lo, hi, ua, ub, a, b, m, L, R):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work):
+def _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, prof):
     """The relaxed bound of the shifts a < k < b in their band L, R (`cells` cells) against
-    `best` (`engine.metrics.dtw_band.relaxed_bound`, swept by rows below _ROW_CELLS)."""
+    `best`, and each shift's in prof (`engine.metrics.dtw_band.relaxed_bound`, swept by rows
+    below _ROW_CELLS)."""
     rows, diag, cov = work[2], work[3], work[5]
     coverage(tx, ty, cx2, cy2, a, b, L, R, cov)
     if cells < _ROW_CELLS:
-        return relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best)
-    return relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best)
+        return relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, cov, rows, best, prof)
+    return relaxed_bound(tx, ty, rx, ry, a, b, L, R, cov, diag, best, prof)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lowest(prof, lo, hi):
+    """min(prof[lo:hi]) (+inf when empty)."""
+    low = np.inf
+    for k in range(lo, hi):
+        low = prof[k] if prof[k] < low else low
+    return low
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _open_span(prof, a, b, best):
+    """(a2, b2): a <= a2 < b2 <= b with every shift a < k < b whose bound (prof) is at most
+    best inside a2 < k < b2, as tight as that allows (the band of a < k < b holds their paths,
+    narrowed to their columns it holds those of a2 < k < b2)."""
+    a2 = a
+    while a2 + 1 < b and prof[a2 + 1] > best:
+        a2 += 1
+    b2 = b
+    while b2 - 1 > a2 + 1 and prof[b2 - 1] > best:
+        b2 -= 1
+    return a2, b2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _split(prof, ua, ub, m, best):
+    """The pivot that splits the subtree of pivots ua < ub: the left end of the first pivot
+    gap holding a shift whose bound (prof) is at most best, unless that is ua; else the right
+    end of the last such gap, unless that is ub; else the middle pivot. The pivots thus go
+    next to the shifts that can still be the minimum, and the rest is skipped whole."""
+    G = LANES + 1
+    first = -1
+    last = -1
+    for u in range(ua, ub):
+        if _lowest(prof, min(u * G, m) + 1, min((u + 1) * G, m)) <= best:
+            first = u if first < 0 else first
+            last = u
+    if first > ua:
+        return first
+    if 0 <= last < ub - 1:
+        return last + 1
+    return (ua + ub) // 2
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -293,35 +255,38 @@ def cyclic_values(tx, ty, cx, cy, vals, bound, prune):
     lo, hi = path_store(tx.shape[0], cx.shape[0])
     work = scratch(tx.shape[0], cx.shape[0])
     v0 = cyclic_start(tx, ty, cx, cy, lo, hi, work)
-    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, -np.inf, False, lo, hi, work)
+    cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, -np.inf, False, lo, hi, work, profiles(work, cx.shape[0])[0])
 
 
 @njit(cache=True, nogil=True)
-def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, hi, work):
+def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, hi, work, prof):
     """vals[k] = squared DTW of the target against the candidate rolled by -k, k < m, given
     shift 0's value v0 and the paths lo, hi of `cyclic_start` (work: `scratch`).
 
     Maes' divide and conquer on the doubled grid (module docstring) over "pivot" shifts
-    u * (_LANES + 1); the _LANES shifts between two solved pivots go through `_leaf_lanes`.
-    With `prune`, a subtree of at most _PRUNE_SPAN pivot gaps whose band lower bound
-    exceeds min(bound, best value so far) is skipped and its shifts get +inf: exact for
-    the minimum (a skipped shift is strictly worse than one computed or than `bound`).
-    lb0: the whole cycle's bound if the caller has it (used instead of computing it again),
-    else -inf. With `only_bound` (and `prune`), returns just that whole-cycle bound (+inf
-    once it exceeds `bound`; vals untouched but vals[0]), else -inf.
+    u * (LANES + 1); the LANES shifts between two solved pivots go through `leaf_lanes`.
+    With `prune`, the whole cycle's relaxed bound comes first, with a bound for each shift in
+    prof ((m,); kept for the caller); then a subtree whose shifts all have bounds above
+    min(bound, best value so far) is skipped and its shifts get +inf (exact for the minimum: a
+    skipped shift is strictly worse than one computed or than `bound`), and a subtree is split
+    next to the shifts that are left (`_split`). lb0: the whole cycle's bound if the caller
+    has it (prof then holds its bounds per shift), else -inf. With `only_bound` (and
+    `prune`), returns just that whole-cycle bound (+inf once it exceeds `bound`; vals
+    untouched but vals[0]), else -inf.
     """
     n = tx.shape[0]
     m = cx.shape[0]
-    G = _LANES + 1
+    G = LANES + 1
     cx2, cy2, rx, ry = _doubled(cx, cy)
     n_piv = lo.shape[0] - 1
     rows = work[2]
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
+    tight = np.empty(m)
     vals[0] = v0
     best = v0 if v0 < bound else bound
-    sa = np.empty(128, dtype=np.int64)
-    sb = np.empty(128, dtype=np.int64)
+    sa = np.empty(n_piv + 2, dtype=np.int64)  # each split leaves one more pending subtree
+    sb = np.empty(n_piv + 2, dtype=np.int64)
     sa[0] = 0
     sb[0] = n_piv
     top = 1
@@ -334,24 +299,40 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
         if b - a < 2:
             continue
         cells = _band_between(lo, hi, ua, ub, a, b, m, L, R)
-        lb = -np.inf
-        if prune and ua == 0 and ub == n_piv and lb0 > -np.inf:  # the whole cycle's, passed in
-            lb = lb0
-        elif prune and (ub - ua <= _PRUNE_SPAN or bound < v0 or only_bound):  # any span vs the other direction
-            lb = _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work)
-        if only_bound:
-            return lb
-        if lb > best:
-            for k in range(a + 1, b):
-                vals[k] = np.inf
-            continue
+        if prune:
+            if ua == 0 and ub == n_piv:  # the whole cycle, with a bound per shift
+                lb = lb0 if lb0 > -np.inf else _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best,
+                                                              work, prof)
+                if only_bound:
+                    return lb
+                skip = lb > best
+            else:
+                skip = _lowest(prof, a + 1, b) > best
+                if not skip and ub - ua <= _TIGHTEN:  # the subtree's own bounds, in its narrower band
+                    _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, tight)
+                    for k in range(a + 1, b):
+                        prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
+                    skip = _lowest(prof, a + 1, b) > best
+            if skip:
+                for k in range(a + 1, b):
+                    vals[k] = np.inf
+                continue
         if ub - ua == 1:
-            _leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, best if prune else np.inf)
+            if prune:  # only the shifts between the first and the last one left by their bounds
+                a2, b2 = _open_span(prof, a, b, best)
+                for k in range(a + 1, b):
+                    vals[k] = np.inf
+                for i in range(n):
+                    L[i] = max(L[i], a2 + 1)
+                    R[i] = min(R[i], b2 + m - 2)
+                leaf_lanes(tx, ty, cx2, cy2, a2, b2, L, R, rows, vals, best)
+            else:
+                leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, np.inf)
             for k in range(a + 1, b):
                 if vals[k] < best:
                     best = vals[k]
             continue
-        uk = (ua + ub) // 2
+        uk = _split(prof, ua, ub, m, best) if prune else (ua + ub) // 2
         k = uk * G
         vals[k] = _solve_pivot(tx, ty, cx2, cy2, rx, ry, ua, uk, ub, k, L, R, lo, hi, work)
         if vals[k] < best:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-from engine.metrics.dtw_invariant import cyclic_finish, cyclic_start, path_store, scratch, scratch_for
+from engine.metrics.dtw_invariant import cyclic_finish, cyclic_start, path_store, profiles, scratch, scratch_for
 
 OK, BAD_TARGET, BAD_CANDIDATE, FLAT_TARGET = 0, 1, 2, 3  # prepare's status codes
 _SWAP = 0.99  # the other direction finishes first if its whole-cycle bound is below this * v0
@@ -203,6 +203,7 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
     flo, fhi = path_store(n, m)
     rlo, rhi = path_store(n, m)
     xs, ys, los, his = (fx, rx), (fy, ry), (flo, rlo), (fhi, rhi)  # by direction: one call site each
+    profs = profiles(work, m)
     v0 = np.empty(2)
     for d in range(2):
         v0[d] = cyclic_start(tx, ty, xs[d], ys[d], los[d], his[d], work)
@@ -215,7 +216,7 @@ def invariant_into(tx, ty, cx, cy, closed, out, work):
         d = 1 - a if step == 0 else (first if step == 1 else 1 - first)
         lb0 = lb if step > 0 and d != a else -np.inf
         r = cyclic_finish(tx, ty, xs[d], ys[d], vals[d], v0[d], v0[a] if step == 0 else best, True, lb0,
-                          step == 0, los[d], his[d], work)
+                          step == 0, los[d], his[d], work, profs[d])
         if step == 0:
             lb = r
             first = 1 - a if lb < _SWAP * v0[a] else a
