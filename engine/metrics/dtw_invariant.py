@@ -70,8 +70,8 @@ from engine.metrics.dtw_band import (
 )
 from engine.metrics.dtw_lanes import LANES, leaf_lanes
 
-_ROW_CELLS = 4000  # bands of fewer cells are swept by rows, wider ones by anti-diagonals
-_TIGHTEN = 8  # subtrees of at most this many pivot gaps get bounds of their own (narrower band)
+_ROW_CELLS = 8000  # bands of fewer cells are swept by rows, wider ones by anti-diagonals
+_TIGHTEN = 4  # subtrees of at most this many pivot gaps get bounds of their own (narrower band)
 
 
 @njit(cache=True, nogil=True)
@@ -83,11 +83,14 @@ def _doubled(cx, cy):
     cy2 = np.empty(W)
     rx = np.empty(W)
     ry = np.empty(W)
+    for p in range(m):  # no modulo in the loop: it is called once per first DP and finish
+        cx2[p] = cx[p]
+        cx2[p + m] = cx[p]
+        cy2[p] = cy[p]
+        cy2[p + m] = cy[p]
     for p in range(W):
-        cx2[p] = cx[p % m]
-        cy2[p] = cy[p % m]
-        rx[p] = cx[(W - 1 - p) % m]
-        ry[p] = cy[(W - 1 - p) % m]
+        rx[p] = cx2[W - 1 - p]
+        ry[p] = cy2[W - 1 - p]
     return cx2, cy2, rx, ry
 
 
