@@ -205,6 +205,38 @@ def _open_span(prof, a, b, best):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _above(tx, ty, cx2, cy2, rx, ry, a, b, span, L, R, cells, best, work, prof, tight):
+    """Whether every shift a < k < b of a subtree of `span` pivot gaps (band L, R) is strictly
+    above best by its bound (prof); one of at most _TIGHTEN gaps first takes the bounds of its
+    own band (narrower than the whole cycle's, so tighter) into prof, the larger of the two.
+    tight: (m,) scratch."""
+    if _lowest(prof, a + 1, b) > best:
+        return True
+    if span > _TIGHTEN:
+        return False
+    _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, tight)
+    for k in range(a + 1, b):
+        prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
+    return _lowest(prof, a + 1, b) > best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _open_leaf(tx, ty, cx2, cy2, a, b, L, R, rows, vals, best, prof):
+    """vals[k] for the shifts a < k < b between two solved pivots (band L, R, narrowed here):
+    `leaf_lanes` over the span of those whose bound (prof) is at most best (`_open_span`), +inf
+    for the others (each strictly above best)."""
+    n = tx.shape[0]
+    m = cx2.shape[0] // 2
+    a2, b2 = _open_span(prof, a, b, best)
+    for k in range(a + 1, b):
+        vals[k] = np.inf
+    for i in range(n):
+        L[i] = max(L[i], a2 + 1)
+        R[i] = min(R[i], b2 + m - 2)
+    leaf_lanes(tx, ty, cx2, cy2, a2, b2, L, R, rows, vals, best)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _split(prof, ua, ub, m, best):
     """The pivot that splits the subtree of pivots ua < ub: the left end of the first pivot
     gap holding a shift whose bound (prof) is at most best, unless that is ua; else the right
@@ -310,25 +342,14 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
                     return lb
                 skip = lb > best
             else:
-                skip = _lowest(prof, a + 1, b) > best
-                if not skip and ub - ua <= _TIGHTEN:  # the subtree's own bounds, in its narrower band
-                    _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, tight)
-                    for k in range(a + 1, b):
-                        prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
-                    skip = _lowest(prof, a + 1, b) > best
+                skip = _above(tx, ty, cx2, cy2, rx, ry, a, b, ub - ua, L, R, cells, best, work, prof, tight)
             if skip:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
                 continue
         if ub - ua == 1:
-            if prune:  # only the shifts between the first and the last one left by their bounds
-                a2, b2 = _open_span(prof, a, b, best)
-                for k in range(a + 1, b):
-                    vals[k] = np.inf
-                for i in range(n):
-                    L[i] = max(L[i], a2 + 1)
-                    R[i] = min(R[i], b2 + m - 2)
-                leaf_lanes(tx, ty, cx2, cy2, a2, b2, L, R, rows, vals, best)
+            if prune:
+                _open_leaf(tx, ty, cx2, cy2, a, b, L, R, rows, vals, best, prof)
             else:
                 leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, np.inf)
             for k in range(a + 1, b):
