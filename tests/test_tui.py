@@ -176,7 +176,11 @@ def test_strategy_key_cycles_and_runs_the_worker():
 
     async def scenario(app, pilot, notes):
         await pilot.press("s")
-        await pilot.pause()  # the key's action has run (press only waits for idle)
+        for _ in range(100):  # the key's action has run (press only waits for idle; a busy machine is slower)
+            await pilot.pause(0.02)
+            if app.running:
+                break
+        await pilot.pause()  # and its watchers (the busy line); the slow generator takes >= 1 s
         busy = (app.running, app.screen.query_one("#busy").display)
         await settle(app, pilot)
         dense = (app.strategy, app.pool.strategy, len(app.pool) + sum(app.pool.dropped.values()))
