@@ -205,22 +205,6 @@ def _open_span(prof, a, b, best):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _above(tx, ty, cx2, cy2, rx, ry, a, b, span, L, R, cells, best, work, prof, tight):
-    """Whether every shift a < k < b of a subtree of `span` pivot gaps (band L, R) is strictly
-    above best by its bound (prof); one of at most _TIGHTEN gaps first takes the bounds of its
-    own band (narrower than the whole cycle's, so tighter) into prof, the larger of the two.
-    tight: (m,) scratch."""
-    if _lowest(prof, a + 1, b) > best:
-        return True
-    if span > _TIGHTEN:
-        return False
-    _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, tight)
-    for k in range(a + 1, b):
-        prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
-    return _lowest(prof, a + 1, b) > best
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _open_leaf(tx, ty, cx2, cy2, a, b, L, R, rows, vals, best, prof):
     """vals[k] for the shifts a < k < b between two solved pivots (band L, R, narrowed here):
     `leaf_lanes` over the span of those whose bound (prof) is at most best (`_open_span`), +inf
@@ -335,14 +319,17 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
             continue
         cells = _band_between(lo, hi, ua, ub, a, b, m, L, R)
         if prune:
-            if ua == 0 and ub == n_piv:  # the whole cycle, with a bound per shift
-                lb = lb0 if lb0 > -np.inf else _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best,
-                                                              work, prof)
-                if only_bound:
-                    return lb
-                skip = lb > best
-            else:
-                skip = _above(tx, ty, cx2, cy2, rx, ry, a, b, ub - ua, L, R, cells, best, work, prof, tight)
+            whole = ua == 0 and ub == n_piv  # the whole cycle: a bound for every shift, first
+            lb = lb0 if whole else -np.inf
+            skip = not whole and _lowest(prof, a + 1, b) > best
+            if not skip and lb == -np.inf and (whole or ub - ua <= _TIGHTEN):  # bounds of this band
+                lb = _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, prof if whole else tight)
+                if not whole:  # a subtree's band is narrower: its bounds are tighter where they are larger
+                    for k in range(a + 1, b):
+                        prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
+            if only_bound:
+                return lb
+            skip = lb > best if whole else skip or _lowest(prof, a + 1, b) > best
             if skip:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
