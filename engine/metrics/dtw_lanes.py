@@ -9,10 +9,10 @@ from numba import njit, uint64
 
 from engine.metrics.dtw_band import min3
 
-__all__ = ["ABANDON_EVERY", "LANES", "leaf_lanes"]
+__all__ = ["LANES", "leaf_lanes"]
 
 LANES = 16  # shifts solved together at the leaves of the cyclic recursion
-ABANDON_EVERY = 8  # the leaves test for abandoning every this many rows
+_ABANDON_EVERY = 8  # the leaves test for abandoning every this many rows
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -39,10 +39,11 @@ def _row_low(rows, cb, lo, hi, acc, nl):
 def leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
     """vals[k] for the shifts a < k < b (at most LANES) at once, one SIMD lane per shift.
 
-    Row-order DP over the band [L[i], R[i]] between the solved paths of shifts a and b;
+    Row-order DP over a band [L[i], R[i]] that holds an optimal path of each of those shifts
+    (between the solved paths of two pivots, narrowed to their columns);
     lane l starts at (0, a + 1 + l), which alone makes it that shift's band DP (cells left
     of the start stay +inf; cells right of its end column cannot reach the end cell).
-    Every ABANDON_EVERY rows, if all of the row's costs exceed `bound` the DP stops and the
+    Every _ABANDON_EVERY rows, if all of the row's costs exceed `bound` the DP stops and the
     shifts get +inf (costs never decrease along a path, in floating point too).
     cx2, cy2: (2m,) doubled candidate; rows: flat (2 * (2m + 1) * LANES,) scratch.
     """
@@ -99,7 +100,7 @@ def leaf_lanes(tx, ty, cx2, cy2, a, b, L, R, rows, vals, bound):
             for l in range(nl):  # runtime trip count: left to the loop vectorizer
                 ul = uint64(l)
                 rows[co + ul] = min3(rows[po + ul], rows[go + ul], rows[fo + ul]) + d
-        if i % ABANDON_EVERY == 0 and i < n - 1:
+        if i % _ABANDON_EVERY == 0 and i < n - 1:
             if _row_low(rows, cb, L[i], R[i], acc, nl) > bound:
                 for l in range(cnt):
                     vals[a + 1 + l] = inf
