@@ -206,14 +206,6 @@ def slack(total, v):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _abandoned(prof, a, b):
-    """+inf, with prof[k] = +inf for a < k < b: a relaxed bound that stopped above its bound."""
-    for k in range(a + 1, b):
-        prof[k] = np.inf
-    return np.inf
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _live_limit(total, bound):
     """The largest cost, less the coverage still to be credited (which never decreases along a
     path: each column's own cell costs at least the band's cheapest cell of it), of a
@@ -312,9 +304,7 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound, prof):
         c2 = c1
         c1 = c0
         c0 = tmp
-    if lb == inf:
-        return _abandoned(prof, a, b)
-    return lb - slack(total, lb)
+    return lb - slack(total, lb) if lb < inf else inf  # +inf: every prof is still +inf
 
 
 @njit(cache=True, nogil=True)
@@ -331,6 +321,8 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound, prof):
     total = C[b + m - 1]
     w0 = a + m + 1
     limit = _live_limit(total, bound)
+    for k in range(a + 1, b):
+        prof[k] = inf  # an end that no live path reaches
     rows[L[0]] = inf
     low = inf
     v = inf
@@ -343,10 +335,8 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound, prof):
         rows[j + 1] = v
         c = v - _credit(C, j, w0)
         low = c if c < low else low
-    for k in range(a + 1, b):
-        prof[k] = inf
     if not low <= limit:
-        return _abandoned(prof, a, b)
+        return inf
     for i in range(1, n):
         pb = ((i - 1) & 1) * st
         cb = (i & 1) * st
@@ -370,7 +360,7 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound, prof):
             c = v - _credit(C, L[i] + t, w0)
             low = c if c < low else low
         if not low <= limit:
-            return _abandoned(prof, a, b)
+            return inf
     o = ((n - 1) & 1) * st
     lb = inf
     for j in range(max(a + m, L[n - 1]), min(b + m - 2, R[n - 1]) + 1):
@@ -378,6 +368,4 @@ def relaxed_bound_rows(tx, ty, cx2, cy2, a, b, L, R, C, rows, bound, prof):
         if v <= limit:
             lb = v if v < lb else lb
             prof[j - m + 1] = v - slack(total, v)
-    if lb == inf:
-        return _abandoned(prof, a, b)
-    return lb - slack(total, lb)
+    return lb - slack(total, lb) if lb < inf else inf  # +inf: every prof is still +inf

@@ -105,7 +105,7 @@ def path_store(n, m):
 def _scratch_sizes(n, m):
     """Lengths of `scratch`'s arrays for an (n,) target and (m,) candidate."""
     return ((n + m) * (n + 2), _ROW_CELLS + 2 * m + n, 2 * (2 * m + 1) * LANES, 3 * (n + 2), n, 2 * m + 1,
-            2 * m)
+            3 * m)
 
 
 @njit(cache=True, nogil=True)
@@ -114,7 +114,7 @@ def scratch(n, m):
     candidate, allocated once by the caller (large blocks freed and allocated again can cost
     page faults): the diagonal-major band, the packed rows of a narrow band, the leaf rows,
     the bound's diagonals, the band's row offsets, the coverage sums, the two directions'
-    bounds per shift (`profiles`)."""
+    bounds per shift and a subtree's (`profiles`)."""
     s = _scratch_sizes(n, m)
     return (np.empty(s[0]), np.empty(s[1]), np.empty(s[2]), np.empty(s[3]), np.empty(s[4], dtype=np.int64),
             np.empty(s[5]), np.empty(s[6]))
@@ -130,10 +130,10 @@ def scratch_for(work, n, m):
 
 @njit(cache=True, nogil=True)
 def profiles(work, m):
-    """(forward, reversed): the (m,) views of `scratch` that hold each direction's bound per
-    shift (`cyclic_finish`'s prof)."""
+    """(forward, reversed, subtree): the (m,) views of `scratch` that hold each direction's
+    bound per shift (`cyclic_finish`'s prof) and a subtree's own (its scratch)."""
     prof = work[6]
-    return prof[:m], prof[m:2 * m]
+    return prof[:m], prof[m:2 * m], prof[2 * m:3 * m]
 
 
 @njit(cache=True, nogil=True)
@@ -301,7 +301,7 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
     rows = work[2]
     L = np.empty(n, dtype=np.int64)
     R = np.empty(n, dtype=np.int64)
-    tight = np.empty(m)
+    tight = profiles(work, m)[2]
     vals[0] = v0
     best = v0 if v0 < bound else bound
     sa = np.empty(n_piv + 2, dtype=np.int64)  # each split leaves one more pending subtree
@@ -321,16 +321,14 @@ def cyclic_finish(tx, ty, cx, cy, vals, v0, bound, prune, lb0, only_bound, lo, h
         if prune:
             whole = ua == 0 and ub == n_piv  # the whole cycle: a bound for every shift, first
             lb = lb0 if whole else -np.inf
-            skip = not whole and _lowest(prof, a + 1, b) > best
-            if not skip and lb == -np.inf and (whole or ub - ua <= _TIGHTEN):  # bounds of this band
+            if (lb0 == -np.inf) if whole else (ub - ua <= _TIGHTEN and _lowest(prof, a + 1, b) <= best):
                 lb = _subtree_bound(tx, ty, cx2, cy2, rx, ry, a, b, L, R, cells, best, work, prof if whole else tight)
                 if not whole:  # a subtree's band is narrower: its bounds are tighter where they are larger
                     for k in range(a + 1, b):
                         prof[k] = tight[k] if tight[k] > prof[k] else prof[k]
             if only_bound:
                 return lb
-            skip = lb > best if whole else skip or _lowest(prof, a + 1, b) > best
-            if skip:
+            if (lb if whole else _lowest(prof, a + 1, b)) > best:
                 for k in range(a + 1, b):
                     vals[k] = np.inf
                 continue
