@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.interpolate import BSpline, make_lsq_spline
 
+from engine.curves import geometry
 from engine.curves.geometry import (
     FIT_SAMPLES,
     Affine,
@@ -20,6 +21,7 @@ from engine.curves.geometry import (
     arc_length,
     bspline_knots,
     bspline_matrix,
+    closed_flags,
     eval_bspline,
     fit_bspline,
     is_closed,
@@ -106,6 +108,7 @@ def test_is_closed(name, pts, closed):
 
 
 
+@settings(deadline=None)  # the first example may compile the closedness kernel (numba)
 @given(st.integers(2, 40), st.integers(1, 6), st.floats(0.5, 7.0), st.booleans(),
        st.integers(0, 2 ** 31 - 1))
 def test_is_closed_batch_equals_is_closed_row_by_row(m, count, turn, stalls, seed):
@@ -123,6 +126,38 @@ def test_is_closed_batch_equals_is_closed_row_by_row(m, count, turn, stalls, see
         curves.append(c)
     got = is_closed_batch(np.stack(curves))
     assert got.dtype == bool and got.tolist() == [is_closed(c) for c in curves]
+
+def _u_shape(g, steps=1, top_steps=1):
+    """(0,0) -> (0,1) -> (g,1) -> (g,0): the upright sides in `steps` equal segments, the top
+    in `top_steps`; length 2 + g, gap g."""
+    side = np.linspace(0.0, 1.0, steps + 1)
+    top = np.linspace(0.0, g, top_steps + 1)
+    return np.vstack([np.c_[0 * side, side], np.c_[top[1:], 0 * top[1:] + 1], np.c_[0 * side[1:] + g, 1 - side[1:]]])
+
+
+def test_closed_flags_leave_curves_at_a_threshold_to_is_closed():
+    """Curves whose gap sits at one of the rule's thresholds (within rounding) are decided by
+    `is_closed` itself; so are curves that do not move and curves at extreme scales."""
+    at_max = _u_shape(2.0 / 3.0)  # gap = 0.25 L
+    at_fraction = _u_shape(0.04 / 0.98)  # gap = 0.02 L
+    at_spacing = _u_shape(0.1, steps=20, top_steps=2)  # gap = 2 h (h = 0.05) = 0.048 L
+    curves = [at_max, at_fraction, at_spacing]
+    for c in list(curves):  # the gap moved by one part in 1e11 either way: each side of each threshold
+        for f in (1.0 - 1e-11, 1.0 + 1e-11):
+            moved = c.copy()
+            moved[-1, 0] = c[-1, 0] * f
+            curves.append(moved)
+    curves += [np.zeros((5, 2)), np.ones((3, 2)), _u_shape(0.5) * 1e120, _u_shape(0.01) * 1e-120,
+               np.array([[0.0, 0.0]])]
+    offsets = np.cumsum([0] + [len(c) for c in curves])
+    flat = np.vstack(curves)
+    codes = np.empty(len(curves), dtype=np.int8)
+    geometry._closed_codes(flat, offsets, codes)
+    assert (codes[:3] == geometry._NEAR).all()  # left to is_closed: each is at a threshold
+    got = closed_flags(flat, offsets)
+    assert got.tolist() == [len(c) >= 2 and is_closed(c) for c in curves]
+    assert got[:3].tolist() == [is_closed(c) for c in curves[:3]]
+
 
 def test_knots_follow_the_spec():
     k = 64

@@ -16,13 +16,14 @@ import operator
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from engine.curves.io import CurveError, load_curve
 
 __all__ = [
     "Affine", "CurveError", "Normalization", "arc_length", "bspline_knots", "bspline_matrix",
-    "eval_bspline", "fit_bspline", "is_closed", "is_closed_batch", "load_curve", "normalization",
-    "resample_arclength", "target_points",
+    "closed_flags", "eval_bspline", "fit_bspline", "is_closed", "is_closed_batch", "load_curve",
+    "normalization", "resample_arclength", "target_points",
 ]
 
 K_CTRL = 64  # control points of the target B-spline (the paper's K)
@@ -100,28 +101,84 @@ def is_closed(points) -> bool:
 
 def is_closed_batch(curves) -> np.ndarray:
     """curves: (N, m, 2) finite points -> (N,) bool, `is_closed` of each curve (the same rule
-    and answers, vectorized over the curves; the median is computed for every curve)."""
+    and answers; `closed_flags` of the curves packed)."""
     p = np.asarray(curves, dtype=np.float64)
     if p.ndim != 3 or p.shape[2] != 2:
         raise ValueError(f"curves must have shape (N, m, 2), got {p.shape}")
     n, m = p.shape[:2]
-    if m < 2 or n == 0:
-        return np.zeros(n, dtype=bool)
-    d = np.diff(p, axis=1)
-    seg = np.hypot(d[..., 0], d[..., 1])  # (N, m - 1)
-    length = seg.sum(axis=1)
-    gap = np.hypot(p[:, -1, 0] - p[:, 0, 0], p[:, -1, 1] - p[:, 0, 1])
-    moving = seg > 0
-    count = np.maximum(moving.sum(axis=1), 1)
-    ordered = np.sort(np.where(moving, seg, np.inf), axis=1)
-    rows = np.arange(n)
-    median = (ordered[rows, (count - 1) // 2] + ordered[rows, count // 2]) / 2
-    first = seg[rows, np.argmax(moving, axis=1)]
-    last = seg[rows, m - 2 - np.argmax(moving[:, ::-1], axis=1)]
-    h = np.maximum(np.maximum(median, first), last)
-    with np.errstate(invalid="ignore"):
-        return ((length > 0) & (gap <= CLOSED_GAP_MAX * length)
-                & ((gap <= CLOSED_GAP_SEGMENTS * h) | (gap <= CLOSED_GAP_FRACTION * length)))
+    return closed_flags(p.reshape(n * m, 2), np.arange(n + 1, dtype=np.int64) * m)
+
+
+def closed_flags(flat: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """`is_closed` of each of N packed curves, flat[offsets[c]:offsets[c + 1]], (N,) bool (a
+    curve of fewer than 2 points is open); flat: (P, 2) finite float64 points.
+
+    One compiled pass (`_closed_codes`, O(P)) decides every curve whose answer no rounding can
+    change; the few within 1e-9 (relative) of one of the rule's thresholds go to `is_closed`
+    itself, so the answers are `is_closed`'s exactly."""
+    flat = np.ascontiguousarray(flat, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    codes = np.empty(offsets.shape[0] - 1, dtype=np.int8)
+    _closed_codes(flat, offsets, codes)
+    for c in np.flatnonzero(codes == _NEAR):
+        codes[c] = is_closed(flat[offsets[c]:offsets[c + 1]])
+    return codes.astype(bool)
+
+
+_NEAR = 2  # `_closed_codes`: the answer is left to `is_closed` (a threshold within rounding)
+_TOL = 1e-9  # relative margin of `_closed_codes` around each threshold (rounding is ~1e-13)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _side(x, limit):
+    """1 if x <= limit by more than the margin, 0 if x > limit by more, else _NEAR."""
+    if x <= limit * (1.0 - _TOL):
+        return 1
+    return 0 if x > limit * (1.0 + _TOL) else _NEAR
+
+
+@njit(cache=True, nogil=True)
+def _closed_codes(flat, offsets, codes):
+    """codes[c] = 1 (closed), 0 (open) or _NEAR for packed curve c: `is_closed`'s tests in its
+    order, each decided here only outside the margin _TOL of its threshold."""
+    longest = 1
+    for c in range(codes.shape[0]):
+        longest = max(longest, offsets[c + 1] - offsets[c])
+    seg = np.empty(longest)
+    for c in range(codes.shape[0]):
+        s, e = offsets[c], offsets[c + 1]
+        codes[c] = 0
+        if e - s < 2:
+            continue
+        length = 0.0
+        first = -1.0
+        last = 0.0
+        moving = 0
+        for i in range(s, e - 1):
+            dx = flat[i + 1, 0] - flat[i, 0]
+            dy = flat[i + 1, 1] - flat[i, 1]
+            d = math.sqrt(dx * dx + dy * dy)  # hypot's value to an ulp or two, well within _TOL
+            length += d
+            if d > 0:
+                first = d if first < 0 else first
+                last = d
+                seg[moving] = d
+                moving += 1
+        if not 1e-100 < length < 1e100:  # still 0 or no longer exact squares: `is_closed` decides
+            codes[c] = _NEAR
+            continue
+        dx = flat[e - 1, 0] - flat[s, 0]
+        dy = flat[e - 1, 1] - flat[s, 1]
+        gap = math.sqrt(dx * dx + dy * dy)
+        code = _side(gap, CLOSED_GAP_MAX * length)
+        if code == 1:
+            code = _side(gap, CLOSED_GAP_FRACTION * length)
+            if code == 0:
+                code = _side(gap, CLOSED_GAP_SEGMENTS * max(first, last))
+                if code == 0:
+                    h = max(np.median(seg[:moving]), first, last)
+                    code = _side(gap, CLOSED_GAP_SEGMENTS * h)
+        codes[c] = code
 
 
 def bspline_knots(k: int = K_CTRL, closed: bool = False) -> np.ndarray:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.curves.geometry import is_closed, is_closed_batch
+from engine.curves.geometry import closed_flags
 from engine.metrics.dtw_invariant import cyclic_values
 from engine.metrics.dtw_kernels import (
     BAD_CANDIDATE,
@@ -108,8 +108,9 @@ def _prepare_pair(target, candidate):
 
 
 def _auto_closed(c: np.ndarray) -> bool:
-    """`engine.curves.geometry.is_closed` of a validated (m, 2) curve; a single point counts as open."""
-    return c.shape[0] >= 2 and is_closed(c)
+    """`engine.curves.geometry.is_closed` of a validated (m, 2) curve (`closed_flags`, compiled);
+    a single point counts as open."""
+    return bool(closed_flags(c, np.array([0, c.shape[0]]))[0])
 
 
 def _resolve_closed(closed, c: np.ndarray) -> bool:
@@ -230,15 +231,8 @@ def _align_rows(tx, ty, fx, fy, flat, offsets, closed) -> np.ndarray:
 def _closed_flags(closed, flat, offsets) -> np.ndarray:
     """(N,) bool closedness of packed candidates: None auto-detects each, a bool is for all."""
     n_c = offsets.shape[0] - 1
-    if closed is None:  # vectorized over the candidates of each length
-        sizes = np.diff(offsets)
-        flags = np.zeros(n_c, dtype=np.bool_)
-        for size in np.unique(sizes):
-            rows = np.flatnonzero(sizes == size)
-            if size >= 2:
-                idx = offsets[rows][:, None] + np.arange(size)
-                flags[rows] = is_closed_batch(flat[idx])
-        return flags
+    if closed is None:
+        return closed_flags(flat, offsets)
     if np.ndim(closed) == 0:
         return np.full(n_c, bool(closed))
     flags = np.asarray(closed, dtype=np.bool_).reshape(-1)
