@@ -10,11 +10,13 @@ taking joint 0 to (0, 0) and joint 2 to (1, 0).
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
+from numba import njit
 
 from engine.kinematics.topologies import TYPES, get_topology
 
@@ -124,7 +126,7 @@ def validate(mech_type: str, joints: np.ndarray) -> None:
 
 
 def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
-    """(N,) bool: which rows of joints (N, ...) pass `validate` (the same rules, vectorized).
+    """(N,) bool: which rows of joints (N, ...) pass `validate` (the same rules, compiled).
 
     Every row fails for an unknown type or when a row is not (n_joints, 2); otherwise a row
     fails when a value is not finite or two joints of `coincidence_pairs` coincide.
@@ -135,16 +137,31 @@ def valid_mask(mech_type: str, joints: np.ndarray) -> np.ndarray:
         return np.zeros(n_rows, bool)
     if joints.ndim != 3 or joints.shape[1:] != (get_topology(mech_type).n_joints, 2):
         return np.zeros(n_rows, bool)
-    finite = np.isfinite(joints).all(axis=(1, 2))
-    # zeros in non-finite rows (they fail anyway): no inf - inf warnings below
-    clean = joints if finite.all() else np.where(finite[:, None, None], joints, 0.0)
-    tol = coincidence_tolerance(clean)
-    ok = finite.copy()
-    with np.errstate(over="ignore"):  # an overflowing distance is inf: apart
-        for a, b in coincidence_pairs(mech_type):  # a loop over pairs, each over all rows
-            dx, dy = clean[:, a, 0] - clean[:, b, 0], clean[:, a, 1] - clean[:, b, 1]
-            ok &= np.hypot(dx, dy) > tol
-    return ok
+    out = np.empty(n_rows, dtype=np.bool_)
+    _valid_rows(np.ascontiguousarray(joints, dtype=np.float64), coincidence_pairs(mech_type), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _valid_rows(joints, pairs, out):
+    """out[r] = whether row r of joints (N, n, 2) is finite with no pair of `pairs` (k, 2)
+    within `coincidence_tolerance` of each other (`validate`'s rules; compiled, because
+    callers such as the refinement's finite differences check a few rows at a time)."""
+    for r in range(joints.shape[0]):
+        ok = True
+        big = 1.0
+        for j in range(joints.shape[1]):
+            for d in range(2):
+                v = joints[r, j, d]
+                ok = ok and np.isfinite(v)
+                big = max(big, abs(v))
+        tol = 1e-9 * big
+        for q in range(pairs.shape[0]):
+            if not ok:
+                break
+            a, b = pairs[q, 0], pairs[q, 1]
+            ok = math.hypot(joints[r, a, 0] - joints[r, b, 0], joints[r, a, 1] - joints[r, b, 1]) > tol
+        out[r] = ok
 
 
 def dsl_frame(joints: np.ndarray) -> np.ndarray:
