@@ -54,6 +54,22 @@ def test_balanced_refinement_lowers_its_own_score():
     assert r.score == pytest.approx(expected, rel=1e-12)
 
 
+def test_balanced_refinement_never_raises_the_dtw():
+    """Where the score weighs DTW (w_c > 0) a round must lower it too: the target's own
+    mechanism, whose score smoothness alone could still lower (a pool where L_smooth spans
+    little), stays as it is; with w_c = 0 only L_smooth counts and the DTW may rise."""
+    target = _target()
+    kw = dict(invariant=False, dtw_range=(0.0, 10.0), loss_range=(0.0, 0.2))
+    own = refine("RRRR", CRANK_ROCKER, target, w_c=0.5, w_s=0.5, **kw)
+    assert not own.improved and own.dtw == own.start_dtw
+    np.testing.assert_array_equal(own.joints, CRANK_ROCKER)
+    near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, **kw)
+    _check_reported(near, target, False)
+    assert near.improved and near.dtw < near.start_dtw and near.score < near.start_score
+    smooth = refine("RRRR", CRANK_ROCKER, target, w_c=0.0, w_s=1.0, **kw)
+    assert smooth.improved and smooth.l_smooth < own.l_smooth and smooth.dtw > own.dtw
+
+
 def test_never_worse_and_turns_as_before_on_a_foreign_target():
     rng = np.random.default_rng(5)
     target = rng.normal(size=(200, 2)).cumsum(axis=0)  # no mechanism draws this

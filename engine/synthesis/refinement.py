@@ -23,8 +23,10 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
    which leaves such a motion a range of a degree or so of lock angle to move in). A
    free-ends round that is not kept is tried again with the locks' pose counts fixed.
 4. The round's result is kept only if it lowers the score
-   w_c (dtw - dtw_lo) / dtw_span + w_s (l_smooth - loss_lo) / loss_span
-   and the mechanism still turns as before: a full turn stays a full turn with as many poses
+   w_c (dtw - dtw_lo) / dtw_span + w_s (l_smooth - loss_lo) / loss_span,
+   lowers the true DTW too where the score weighs it (w_c > 0: a balanced refinement never
+   buys smoothness with fidelity; the smooth preset, w_c = 0, weighs only L_smooth), and the
+   mechanism still turns as before: a full turn stays a full turn with as many poses
    and a motion between locks stays one (with `free_ends=False` also with as many poses on
    each side of the initial pose), and the path stays continuous (the largest step at most
    `max_step_ratio` times the start's: no jump to the other assembly branch). Otherwise
@@ -302,7 +304,8 @@ def _advance(run: _Run, rounds: int, max_nfev: int, max_step_ratio: float) -> _R
     def kept_round(round_cfg: _Settings) -> _State | None:
         new = _evaluate(cfg, _round(round_cfg, state, int(max_nfev), counter))
         counter[0] += 1
-        ok = new is not None and new.score < state.score and _turns_as_before(cfg, new, start, max_step_ratio)
+        ok = (new is not None and new.score < state.score and (cfg.w_c == 0.0 or new.dtw < state.dtw)
+              and _turns_as_before(cfg, new, start, max_step_ratio))
         return new if ok else None
 
     for _ in range(0 if stopped else int(rounds)):
