@@ -57,7 +57,8 @@ def test_balanced_refinement_lowers_its_own_score():
 def test_balanced_refinement_never_raises_the_dtw():
     """Where the score weighs DTW (w_c > 0) a round must lower it too: the target's own
     mechanism, whose score smoothness alone could still lower (a pool where L_smooth spans
-    little), stays as it is; with w_c = 0 only L_smooth counts and the DTW may rise."""
+    little), stays as it is, and a start near it comes closer; with w_c = 0 only L_smooth
+    counts and the DTW may rise."""
     target = _target()
     kw = dict(invariant=False, dtw_range=(0.0, 10.0), loss_range=(0.0, 0.2))
     own = refine("RRRR", CRANK_ROCKER, target, w_c=0.5, w_s=0.5, **kw)
@@ -66,6 +67,7 @@ def test_balanced_refinement_never_raises_the_dtw():
     near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, **kw)
     _check_reported(near, target, False)
     assert near.improved and near.dtw < near.start_dtw and near.score < near.start_score
+    assert near.dtw < 1.0  # rounds on the path alone go on where a balanced one is refused (2.25 without)
     smooth = refine("RRRR", CRANK_ROCKER, target, w_c=0.0, w_s=1.0, **kw)
     assert smooth.improved and smooth.l_smooth < own.l_smooth and smooth.dtw > own.dtw
 

@@ -21,7 +21,9 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
    range, so a lock that moves in shortens or lengthens the path at that end instead of
    walling the step off (with `free_ends=False`, as before, the locks' pose counts are fixed,
    which leaves such a motion a range of a degree or so of lock angle to move in). A
-   free-ends round that is not kept is tried again with the locks' pose counts fixed.
+   free-ends round that is not kept is tried again with the locks' pose counts fixed, and
+   where the score weighs both (w_c, w_s > 0) a round not kept is tried once more on the
+   path's residuals alone (its result judged by the same score and rules, step 4).
 4. The round's result is kept only if it lowers the score
    w_c (dtw - dtw_lo) / dtw_span + w_s (l_smooth - loss_lo) / loss_span,
    lowers the true DTW too where the score weighs it (w_c > 0: a balanced refinement never
@@ -312,6 +314,8 @@ def _advance(run: _Run, rounds: int, max_nfev: int, max_step_ratio: float) -> _R
         new = kept_round(cfg)
         if new is None and cfg.free_ends and not start.closed:  # the locks where they are
             new = kept_round(replace(cfg, free_ends=False))
+        if new is None and cfg.w_c > 0.0 and cfg.w_s > 0.0:  # the path's residuals alone
+            new = kept_round(replace(cfg, w_s=0.0))
         if new is None:
             stopped = True
             break
