@@ -25,7 +25,6 @@ from engine.curves.geometry import (
     eval_bspline,
     fit_bspline,
     is_closed,
-    is_closed_batch,
     normalization,
     resample_arclength,
     target_points,
@@ -111,8 +110,8 @@ def test_is_closed(name, pts, closed):
 @settings(deadline=None)  # the first example may compile the closedness kernel (numba)
 @given(st.integers(2, 40), st.integers(1, 6), st.floats(0.5, 7.0), st.booleans(),
        st.integers(0, 2 ** 31 - 1))
-def test_is_closed_batch_equals_is_closed_row_by_row(m, count, turn, stalls, seed):
-    """The vectorized rule gives is_closed's answer for every curve: arcs of any turn, with
+def test_closed_flags_equal_is_closed_row_by_row(m, count, turn, stalls, seed):
+    """The compiled rule gives is_closed's answer for every curve: arcs of any turn, with
     repeated points (zero-length segments) and curves that do not move at all."""
     rng = np.random.default_rng(seed)
     curves = []
@@ -124,8 +123,9 @@ def test_is_closed_batch_equals_is_closed_row_by_row(m, count, turn, stalls, see
         if rng.random() < 0.1:
             c[:] = c[0]
         curves.append(c)
-    got = is_closed_batch(np.stack(curves))
+    got = closed_flags(np.vstack(curves), np.arange(count + 1) * m)
     assert got.dtype == bool and got.tolist() == [is_closed(c) for c in curves]
+
 
 def _u_shape(g, steps=1, top_steps=1):
     """(0,0) -> (0,1) -> (g,1) -> (g,0): the upright sides in `steps` equal segments, the top

@@ -22,8 +22,8 @@ from engine.curves.io import CurveError, load_curve
 
 __all__ = [
     "Affine", "CurveError", "Normalization", "arc_length", "bspline_knots", "bspline_matrix",
-    "closed_flags", "eval_bspline", "fit_bspline", "is_closed", "is_closed_batch", "load_curve",
-    "normalization", "resample_arclength", "target_points",
+    "closed_flags", "eval_bspline", "fit_bspline", "is_closed", "load_curve", "normalization",
+    "resample_arclength", "target_points",
 ]
 
 K_CTRL = 64  # control points of the target B-spline (the paper's K)
@@ -97,16 +97,6 @@ def is_closed(points) -> bool:
         return True
     h = max(np.median(moving), moving[0], moving[-1])
     return bool(gap <= CLOSED_GAP_SEGMENTS * h)
-
-
-def is_closed_batch(curves) -> np.ndarray:
-    """curves: (N, m, 2) finite points -> (N,) bool, `is_closed` of each curve (the same rule
-    and answers; `closed_flags` of the curves packed)."""
-    p = np.asarray(curves, dtype=np.float64)
-    if p.ndim != 3 or p.shape[2] != 2:
-        raise ValueError(f"curves must have shape (N, m, 2), got {p.shape}")
-    n, m = p.shape[:2]
-    return closed_flags(p.reshape(n * m, 2), np.arange(n + 1, dtype=np.int64) * m)
 
 
 def closed_flags(flat: np.ndarray, offsets: np.ndarray) -> np.ndarray:

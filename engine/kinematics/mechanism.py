@@ -96,12 +96,15 @@ def coincidence_pairs(mech_type: str) -> np.ndarray:
     return out
 
 
+_COINCIDENT = 1e-9  # two joints coincide within this x max(1, max |joint|) (`coincidence_tolerance`)
+
+
 def coincidence_tolerance(joints: np.ndarray) -> np.ndarray:
-    """Distance (user units) at or below which two joints coincide: 1e-9 x max(1, max |joint|).
+    """Distance (user units) at or below which two joints coincide: _COINCIDENT x max(1, max |joint|).
 
     joints: (..., n, 2) float64; returns (...) float64 (one tolerance per mechanism).
     """
-    return 1e-9 * np.maximum(1.0, np.max(np.abs(joints), axis=(-2, -1)))
+    return _COINCIDENT * np.maximum(1.0, np.max(np.abs(joints), axis=(-2, -1)))
 
 
 def validate(mech_type: str, joints: np.ndarray) -> None:
@@ -155,7 +158,7 @@ def _valid_rows(joints, pairs, out):
                 v = joints[r, j, d]
                 ok = ok and np.isfinite(v)
                 big = max(big, abs(v))
-        tol = 1e-9 * big
+        tol = _COINCIDENT * big  # coincidence_tolerance of the row
         for q in range(pairs.shape[0]):
             if not ok:
                 break
