@@ -164,6 +164,26 @@ def test_alignment_recovers_the_true_placement():
     assert a.iterations >= 1 and not a.mirrored
 
 
+@pytest.mark.parametrize("angle", [1.5, 3.0])
+def test_a_placement_far_off_is_found_from_the_moment_matched_start(angle):
+    """Turned by a large angle, three times too big and moved well away, the target's own
+    mechanism leads the iteration from its own placement to a poor fit; the second start
+    (centroid and RMS radius matched, the best quarter turn) finds a far closer one, and
+    taking the lower of both never does worse than the first alone."""
+    traj, closed = _candidate("RRRR", CRANK_ROCKER)
+    target = engine.target_points(traj, 200, closed)
+    floor = engine.dtw(target, traj)
+    start = _similar(CRANK_ROCKER, 3.0, angle, [5.0, 5.0])
+    start_traj, _ = _candidate("RRRR", start)
+    one = align("RRRR", start, start_traj, closed, target, invariant=False, starts=0)
+    both = align("RRRR", start, start_traj, closed, target, invariant=False)
+    assert one.dtw > 3 * floor
+    assert both.dtw < 2 * floor and both.dtw < 0.6 * one.dtw
+    assert both.scale == pytest.approx(1 / 3.0, rel=0.1)
+    m = engine.simulate("RRRR", both.joints)
+    assert engine.dtw(target, m.coupler) == pytest.approx(both.dtw, rel=1e-9)
+
+
 def test_mirror_is_found_for_a_mirrored_target():
     traj, closed = _candidate("RRRR", CRANK_ROCKER)
     mirrored = CRANK_ROCKER * [-1.0, 1.0]

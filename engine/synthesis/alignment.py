@@ -14,7 +14,13 @@ and size can be fitted to the target without simulating again:
    regression t ~ z c + tau, s = |z|, rotation = arg z), each pair weighted by its
    multiplicity on the path. For a fixed path the fit minimizes the DTW cost of that path,
    and the next path can only be cheaper, so the cost never rises; stop when it falls by less
-   than `tol` (relative) or after `max_iter` fits.
+   than `tol` (relative) or after `max_iter` fits. The iteration runs from the generator's
+   placement and once more from a moment-matched one (the candidate's centroid on the
+   target's, its RMS radius the target's) turned by the best of `starts` (default 4) evenly
+   spaced turns, the one whose first warping path is cheapest on every COARSE-th point of
+   both curves; the lower final cost of the two wins. From a placement far from the target
+   the first path pairs the wrong parts of the curves and the iteration stays near it (the
+   tuning-split comparison is in the README, "Fidelity").
 3. Keep the transform only if the DTW (`engine.dtw`, in the pool's mode) of the transformed
    trajectory is below the candidate's own: ``dtw <= dtw_raw`` always.
 
@@ -45,6 +51,8 @@ __all__ = ["Alignment", "align", "align_batch", "fit_similarity", "similarity_ke
 
 MAX_ITER = 16
 TOL = 1e-3
+COARSE = 2  # the second start's turn is chosen on every COARSE-th point (a quarter of the cost)
+STARTS = 4  # turns of the moment-matched placement tried (module doc, step 2)
 BAND_RADIUS = 16  # columns either side of the last path that later paths are searched in
 
 
@@ -132,19 +140,10 @@ def _apply(z, cn, dest):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _align_one(tn, cn, max_iter, tol, radius, out):
-    """ICP-style DTW/similarity iteration of one ordered candidate; out[:] = (Re z, Im z,
-    tau_x, tau_y, squared cost, accepted fits), all in the normalized frame. The first two
-    paths are unconstrained, later ones searched within `radius` columns of the last.
-    Inlined into `_align_many`, its one caller (not compiled twice on a first run)."""
-    n = tn.shape[0]
-    m = cn.shape[0]
-    cost = np.empty((n, m))
-    path = np.empty((n + m - 1, 2), dtype=np.int64)
-    spare = np.empty((n + m - 1, 2), dtype=np.int64)
-    moved = np.empty((m, 2))
-    fit = np.empty(4)
-    best, length = path_kernel(tn, cn, cost, path)
+def _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out):
+    """The DTW/similarity iteration from (m, 2) `cn` as placed, whose warping path (the first
+    `length` rows of `path`) costs `best`: out[:] = (Re z, Im z, tau_x, tau_y, squared cost,
+    fits accepted) of the fit of cn; later paths are searched within `radius` columns."""
     out[0] = 1.0
     out[1] = 0.0
     out[2] = 0.0
@@ -171,12 +170,76 @@ def _align_one(tn, cn, max_iter, tol, radius, out):
     out[5] = accepted
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _start(a, r, mx, my, z0):
+    """z0[:] = (Re z, Im z, tau): centroid (mx, my) to 0, RMS radius r to 1, turned by a."""
+    z0[0] = np.cos(a) / r
+    z0[1] = np.sin(a) / r
+    z0[2] = -(z0[0] * mx - z0[1] * my)
+    z0[3] = -(z0[1] * mx + z0[0] * my)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _align_one(tn, cn, max_iter, tol, radius, starts, out):
+    """`_icp` of one ordered candidate from its own placement and from its turned,
+    moment-matched one (module doc, step 2; none when `starts` is 0): out[:] as `_icp`'s for
+    the lower, composed with the start's (fits + 1). Inlined into `_align_many`."""
+    n = tn.shape[0]
+    m = cn.shape[0]
+    cost = np.empty((n, m))
+    path = np.empty((n + m - 1, 2), dtype=np.int64)
+    spare = np.empty((n + m - 1, 2), dtype=np.int64)
+    moved = np.empty((m, 2))
+    fit = np.empty(4)
+    best, length = path_kernel(tn, cn, cost, path)
+    _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out)
+    mx, my, r2 = 0.0, 0.0, 0.0
+    for j in range(m):
+        mx += cn[j, 0]
+        my += cn[j, 1]
+    mx /= m
+    my /= m
+    for j in range(m):
+        r2 += (cn[j, 0] - mx) ** 2 + (cn[j, 1] - my) ** 2
+    r = np.sqrt(r2 / m)
+    if starts < 1 or not r > 1e-12:
+        return
+    placed = np.empty((m, 2))
+    z0 = np.empty(4)
+    step = COARSE if m >= 8 * COARSE else 1  # the turn chosen on every step-th point of both
+    tc = np.ascontiguousarray(tn[::step])
+    cc = np.ascontiguousarray(cn[::step])
+    pc = np.empty((cc.shape[0], 2))
+    coarse_path = np.empty((tc.shape[0] + cc.shape[0] - 1, 2), dtype=np.int64)
+    first, turn = np.inf, 0
+    for k in range(starts):
+        _start(2.0 * np.pi * k / starts, r, mx, my, z0)
+        _apply(z0, cc, pc)
+        sq, size = path_kernel(tc, pc, cost, coarse_path)
+        if sq < first:
+            first, turn = sq, k
+    _start(2.0 * np.pi * turn / starts, r, mx, my, z0)
+    _apply(z0, cn, placed)
+    first, first_len = path_kernel(tn, placed, cost, path)
+    other = np.empty(6)
+    _icp(tn, placed, cost, path, spare, first_len, first, moved, fit, max_iter, tol, radius, other)
+    if not other[4] < out[4]:
+        return
+    # composed: z1 (z0 c + tau0) + tau1
+    out[0] = other[0] * z0[0] - other[1] * z0[1]
+    out[1] = other[1] * z0[0] + other[0] * z0[1]
+    out[2] = other[0] * z0[2] - other[1] * z0[3] + other[2]
+    out[3] = other[1] * z0[2] + other[0] * z0[3] + other[3]
+    out[4] = other[4]
+    out[5] = other[5] + 1
+
+
 @njit(cache=True, nogil=True)
-def _align_many(tn, flat, offsets, max_iter, tol, radius, out):
+def _align_many(tn, flat, offsets, max_iter, tol, radius, starts, out):
     """`_align_one` of the flat candidates offsets[c]:offsets[c+1] into out[c] (serial:
     `run_chunks` runs it on row ranges in threads)."""
     for c in range(out.shape[0]):
-        _align_one(tn, flat[offsets[c]:offsets[c + 1]], max_iter, tol, radius, out[c])
+        _align_one(tn, flat[offsets[c]:offsets[c + 1]], max_iter, tol, radius, starts, out[c])
 
 
 # ---- public API ----------------------------------------------------------------------------
@@ -253,7 +316,7 @@ def _check_inputs(mech_types, joints, trajectories, closed):
     return js, ts, [bool(c) for c in closed]
 
 
-def _fit_rows(target, trajs, orders, max_iter, tol):
+def _fit_rows(target, trajs, orders, max_iter, tol, starts):
     """(z (R,) complex, tau (R, 2), fits (R,)) user-unit similarities of candidate rows, each
     fitted on its poses in `orders`."""
     tn, _, mean, rms = normalized_pair(target, trajs[0])
@@ -263,7 +326,7 @@ def _fit_rows(target, trajs, orders, max_iter, tol):
     out = np.empty((len(trajs), 6))
     flat_n = np.ascontiguousarray((flat - mean) / rms)
     run_chunks(lambda lo, hi: _align_many(tn, flat_n, offsets[lo:hi + 1], int(max_iter), float(tol),
-                                          BAND_RADIUS, out[lo:hi]), len(trajs), min_chunk=2)
+                                          BAND_RADIUS, int(starts), out[lo:hi]), len(trajs), min_chunk=2)
     z = out[:, 0] + 1j * out[:, 1]
     mean_c = mean[0] + 1j * mean[1]
     tau_c = mean_c + rms * (out[:, 2] + 1j * out[:, 3]) - z * mean_c  # normalized -> user frame
@@ -278,7 +341,7 @@ def _similar(points: np.ndarray, z: complex, tau: np.ndarray) -> np.ndarray:
 def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
                 trajectories: Sequence[np.ndarray], closed: Sequence[bool], target, *,
                 invariant: bool, steps: int = 360, mirror: bool = False,
-                max_iter: int = MAX_ITER, tol: float = TOL, dtw=None,
+                max_iter: int = MAX_ITER, tol: float = TOL, starts: int = STARTS, dtw=None,
                 orders=None) -> tuple[Alignment, ...]:
     """Align N candidates of a pool to the target (module doc): one Alignment per candidate.
 
@@ -286,7 +349,8 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
     simulated coupler paths of those joints (`steps` poses per revolution); closed: N bools;
     target: (n, 2) user units. invariant: the pool's DTW mode ('invariant' -> True).
     mirror: also try each mirror image. max_iter: similarity fits per candidate at most;
-    tol: relative fall of the squared DTW below which the iteration stops.
+    tol: relative fall of the squared DTW below which the iteration stops. starts: turns of
+    the moment-matched placement tried beside the generator's (module doc, step 2; 0: none).
     dtw: N floats, each candidate's DTW to the target in this mode when the caller has it
     (scoring computed it); None computes it. orders: with `dtw` in invariant mode, each
     candidate's (start shift, reversed) of that DTW (`engine.metrics.dtw.dtw_align_batch`'s);
@@ -308,7 +372,7 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
             flip.append(True)
     if mirror and len(ft) > len(types):
         orders = orders + _raw_and_orders(ft[len(types):], target, invariant, fc[len(types):])[1]
-    z, tau, fits = _fit_rows(target, ft, orders, max_iter, tol)
+    z, tau, fits = _fit_rows(target, ft, orders, max_iter, tol, starts)
     moved = [_similar(tr, z[k], tau[k]) for k, tr in enumerate(ft)]
     after = dtw_batch(target, moved, invariant=invariant, closed=np.array(fc))
     best = {}  # candidate -> row whose aligned DTW is lowest and below the candidate's own
@@ -331,8 +395,8 @@ def align_batch(mech_types: Sequence[str], joints: Sequence[np.ndarray],
 
 def align(mech_type: str, joints, trajectory, closed: bool, target, *, invariant: bool,
           steps: int = 360, mirror: bool = False, max_iter: int = MAX_ITER,
-          tol: float = TOL) -> Alignment:
+          tol: float = TOL, starts: int = STARTS) -> Alignment:
     """Align one candidate (joints (n, 2), its trajectory (T, 2), user units) to the (n, 2)
     target: `align_batch` of one."""
     return align_batch([mech_type], [joints], [trajectory], [closed], target, invariant=invariant,
-                       steps=steps, mirror=mirror, max_iter=max_iter, tol=tol)[0]
+                       steps=steps, mirror=mirror, max_iter=max_iter, tol=tol, starts=starts)[0]
