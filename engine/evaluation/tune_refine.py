@@ -15,9 +15,11 @@ Medians over curves are reported per setting, with the study's two balanced figu
 them (`balanced_gap` = median balanced DTW - median curve DTW, `balanced_l_ratio` = median
 balanced L_smooth / median curve L_smooth); the setting with the lowest median `curve`
 figure whose median `seconds` is within the cost budget (1 s per preset, so 2 s) is `best`.
-Run ``python -m engine.evaluation.tune_refine [--n 48] [--out FILE]``; the committed record
-is `engine/data/refine_tuning.json`, and `engine.synthesis.fidelity.SCREEN` and
-`engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` / `FREE_ENDS` hold its choice.
+Run ``python -m engine.evaluation.tune_refine [--n 48] [--only I,J] [--out FILE]``; the
+committed record is `engine/data/refine_tuning.json` (144 curves, settings 8 and 10 run as two
+processes side by side, their results lists joined and `best` taken over both), and
+`engine.synthesis.fidelity.SCREEN` and `engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` /
+`FREE_ENDS` hold its choice.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 # screening and free ends
 SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
             (4, 12, 12, False), (1, 8, 12, True), (2, 8, 12, True), (4, 8, 12, True),
-            (6, 8, 12, True), (4, 12, 12, True))
+            (6, 8, 12, True), (4, 12, 12, True), (6, 16, 12, True))
 KEYS = ("screen", "max_rounds", "max_nfev", "free_ends")
 OUT = Path(__file__).resolve().parents[1] / "data" / "refine_tuning.json"
 BUDGET_S = 2.0  # two refinements of k = 3 at <= 1 s each
