@@ -16,8 +16,9 @@ them (`balanced_gap` = median balanced DTW - median curve DTW, `balanced_l_ratio
 balanced L_smooth / median curve L_smooth); the setting with the lowest median `curve`
 figure whose median `seconds` is within the cost budget (1 s per preset, so 2 s) is `best`.
 Run ``python -m engine.evaluation.tune_refine [--n 48] [--only I,J] [--out FILE]``; the
-committed record is `engine/data/refine_tuning.json` (144 curves, settings 8 and 10 run as two
-processes side by side, their results lists joined and `best` taken over both), and
+committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10`` writes (it
+was made as two processes side by side, ``--only 8`` and ``--only 10``, their results lists
+joined; one process gives the same DTW figures, and seconds that vary from run to run), and
 `engine.synthesis.fidelity.SCREEN` and `engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` /
 `FREE_ENDS` hold its choice.
 """

@@ -193,16 +193,11 @@ def _align_one(tn, cn, max_iter, tol, radius, starts, out):
     fit = np.empty(4)
     best, length = path_kernel(tn, cn, cost, path)
     _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out)
-    mx, my, r2 = 0.0, 0.0, 0.0
-    for j in range(m):
-        mx += cn[j, 0]
-        my += cn[j, 1]
-    mx /= m
-    my /= m
-    for j in range(m):
-        r2 += (cn[j, 0] - mx) ** 2 + (cn[j, 1] - my) ** 2
-    r = np.sqrt(r2 / m)
-    if starts < 1 or not r > 1e-12:
+    if starts < 1:
+        return
+    mx, my = cn[:, 0].mean(), cn[:, 1].mean()
+    r = np.sqrt(((cn[:, 0] - mx) ** 2 + (cn[:, 1] - my) ** 2).mean())
+    if not r > 1e-12:
         return
     placed = np.empty((m, 2))
     z0 = np.empty(4)
