@@ -12,7 +12,7 @@ from tslearn.metrics import dtw_path as tslearn_dtw_path
 import engine
 from engine.kinematics.topologies import get_topology
 from engine.metrics.dtw import dtw_align_batch
-from engine.metrics.dtw_path import band_kernel, dtw_path, path_kernel
+from engine.metrics.dtw_path import band_kernel, dtw_path, path_kernel, path_scratch
 from engine.synthesis.alignment import align, align_batch, fit_similarity
 
 CRANK_ROCKER = np.array([[0, 0], [0.3, 0], [1, 0], [0.8, 0.9], [0.5, 1.2]], float)
@@ -65,6 +65,27 @@ def test_dtw_path_matches_tslearn_and_engine(n, m, seed):
     np.testing.assert_array_equal(path, np.array(ref_path))
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_dtw_path_breaks_ties_as_tslearn(seed):
+    """Points on a small grid, many repeated: equal accumulated costs all along the sweep."""
+    rng = np.random.default_rng(seed)
+    target = rng.integers(-2, 3, size=(40, 2)).astype(float)
+    target[0] = (5.0, 5.0)  # spread > 0
+    cand = rng.integers(-2, 3, size=(57, 2)).astype(float)
+    value, path = dtw_path(target, cand)
+    ref_path, ref_value = tslearn_dtw_path(*_normalized(target, cand))
+    assert value == pytest.approx(ref_value, rel=1e-12)
+    np.testing.assert_array_equal(path, np.array(ref_path))
+
+
+def test_path_kernel_refuses_small_buffers():
+    tn, cn = np.zeros((5, 2)), np.ones((6, 2))
+    with pytest.raises(ValueError, match="diag must be"):
+        path_kernel(tn, cn, np.empty((5, 6)), np.empty((10, 2), np.int64))
+    with pytest.raises(ValueError, match="path"):
+        path_kernel(tn, cn, path_scratch(5, 6), np.empty((9, 2), np.int64))
+
+
 def test_dtw_path_rejects_what_dtw_rejects():
     with pytest.raises(ValueError):
         dtw_path(np.ones((5, 2)), np.zeros((4, 2)))  # a target with zero spread
@@ -81,13 +102,13 @@ def test_band_kernel_bounds():
     tn, cn = _normalized(target, cand)
     cost = np.empty((60, 90))
     path = np.empty((149, 2), np.int64)
-    full, length = path_kernel(tn, cn, cost, path)
+    full, length = path_kernel(tn, cn, path_scratch(60, 90), path)
     other = np.empty_like(path)
     wide, wide_len = band_kernel(tn, cn, path, length, 90, cost, other)
     assert wide == pytest.approx(full, rel=1e-14)
     np.testing.assert_array_equal(other[:wide_len], path[:length])
     moved = cn * 1.3 + 0.2  # another candidate: the old path's band bounds the new DTW from above
-    exact, _ = path_kernel(tn, moved, cost, other)
+    exact, _ = path_kernel(tn, moved, path_scratch(60, 90), other)
     banded, blen = band_kernel(tn, moved, path, length, 2, cost, other)
     ti, cj = path[:length].T
     old_path_cost = ((tn[ti] - moved[cj]) ** 2).sum()

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, uint64
 
-__all__ = ["backtrack", "band_dp", "band_rows", "coverage", "min3", "relaxed_bound",
+__all__ = ["backtrack", "band_dp", "band_rows", "coverage", "diagonal_step", "min3", "relaxed_bound",
            "relaxed_bound_rows", "slack"]
 
 
@@ -40,7 +40,7 @@ def _diagonal_rows(L, R, k, ilo, ihi):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _diagonal_step(tx, ty, rx, ry, buf, b0, b1, b2, k, ilo, ihi):
+def diagonal_step(tx, ty, rx, ry, buf, b0, b1, b2, k, ilo, ihi):
     """The band cells ilo..ihi of anti-diagonal i + j = k: D = min(three neighbours) +
     distance into slots b0 + 1 .., the slots either side +inf. b0, b1, b2 (uint64): the slot
     of cell ilo - 1 on this diagonal and the two before; rx, ry: the reversed doubled
@@ -90,7 +90,7 @@ def band_dp(tx, ty, rx, ry, s, L, R, buf, base):
         k = s + q
         ilo, ihi = _diagonal_rows(L, R, k, ilo, ihi)
         b0 = uint64(q + 1) * st + uint64(ilo)  # slot of cell ilo - 1 on diagonal q
-        _diagonal_step(tx, ty, rx, ry, buf, b0, b0 - st, b0 - st - st, k, ilo, ihi)
+        diagonal_step(tx, ty, rx, ry, buf, b0, b0 - st, b0 - st - st, k, ilo, ihi)
     return buf[uint64(nd) * st + uint64(n)]
 
 
@@ -278,7 +278,7 @@ def relaxed_bound(tx, ty, rx, ry, a, b, L, R, C, diag, bound, prof):
         lo = ilo if k < b else max(ilo, min(lo1, lo2 + 1))
         hi = min(ihi, max(hi1, hi2) + 1, top + 1) if k > L[0] else ihi  # lo > hi: nothing (a diagonal step)
         b0 = c0 * st + uint64(lo)  # slot of cell lo - 1 on this diagonal
-        _diagonal_step(tx, ty, rx, ry, diag, b0, c1 * st + uint64(lo), c2 * st + uint64(lo), k, lo, hi)
+        diagonal_step(tx, ty, rx, ry, diag, b0, c1 * st + uint64(lo), c2 * st + uint64(lo), k, lo, hi)
         if lo == 0 and k < b:  # a free start cell (0, k)
             ex = tx[0] - rx[W - 1 - k]
             ey = ty[0] - ry[W - 1 - k]

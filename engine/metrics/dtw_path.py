@@ -4,8 +4,9 @@ Same definition and normalization as `engine.metrics.dtw` (plain mode): both cur
 the TARGET's mean and RMS radius sqrt(var_x + var_y); the value is the square root of the
 summed squared Euclidean point distances along the optimal warping path, both ends pinned,
 steps (1, 0), (0, 1), (1, 1). The path is recovered by backtracking the full accumulated-cost
-matrix from (n - 1, m - 1) to (0, 0), preferring the diagonal, then (i - 1, j), then (i, j - 1)
-on ties (tslearn's order), so it is tslearn's `dtw_path` path.
+matrix (kept one anti-diagonal per row, as the sweep computes it) from (n - 1, m - 1) to
+(0, 0), preferring the diagonal, then (i - 1, j), then (i, j - 1) on ties (tslearn's order),
+so it is tslearn's `dtw_path` path.
 
 The numba kernel `path_kernel` works on preallocated buffers so that batch callers
 (`engine.synthesis.alignment`) reuse one cost matrix per thread.
@@ -14,9 +15,11 @@ The numba kernel `path_kernel` works on preallocated buffers so that batch calle
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
-__all__ = ["band_kernel", "dtw_path", "normalized_pair", "path_kernel"]
+from engine.metrics.dtw_band import diagonal_step
+
+__all__ = ["band_kernel", "dtw_path", "normalized_pair", "path_kernel", "path_scratch"]
 
 
 def normalized_pair(target, candidate) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -39,36 +42,53 @@ def normalized_pair(target, candidate) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return (t - mean) / rms, (c - mean) / rms, mean, rms
 
 
+def path_scratch(n: int, m: int) -> np.ndarray:
+    """The accumulated-cost scratch `path_kernel` needs for an (n, 2) vs (m, 2) pair (or any
+    smaller one): (n + m, n + 2) float64."""
+    return np.empty((n + m, n + 2))
+
+
 @njit(cache=True, nogil=True)
-def path_kernel(tn, cn, cost, path):
+def path_kernel(tn, cn, diag, path):
     """Squared DTW of (n, 2) `tn` vs (m, 2) `cn` (already normalized) and its warping path.
 
-    cost: (>= n, >= m) float64 scratch (the accumulated costs are left in cost[:n, :m]);
-    path: (>= n + m - 1, 2) int64 output, rows [0, L) are the index pairs (i, j) from (0, 0)
-    to (n - 1, m - 1). Returns (squared cost, L).
+    diag: (>= n + m, >= n + 2) float64 scratch (`path_scratch`): the accumulated cost D(i, j)
+    is left in diag[i + j + 1, i + 1], one anti-diagonal per row, row 0 and each diagonal's
+    slots before and after it +inf, so the sweep (as `engine.metrics.dtw_kernels.dtw_sq`'s)
+    needs no branches and vectorizes; the values are those of the row-by-row recurrence, bit
+    for bit. path: (>= n + m - 1, 2) int64 output, rows [0, L) are the index pairs (i, j) from
+    (0, 0) to (n - 1, m - 1). Returns (squared cost, L). Raises ValueError for scratch or
+    path buffers too small for the pair.
     """
     n = tn.shape[0]
     m = cn.shape[0]
+    if diag.shape[0] < n + m or diag.shape[1] < n + 2 or path.shape[0] < n + m - 1:
+        raise ValueError("path_kernel: diag must be (>= n + m, >= n + 2), path (>= n + m - 1, 2)")
+    inf = np.inf
+    tx = np.empty(n)
+    ty = np.empty(n)
     for i in range(n):
-        tx = tn[i, 0]
-        ty = tn[i, 1]
-        for j in range(m):
-            dx = tx - cn[j, 0]
-            dy = ty - cn[j, 1]
-            d = dx * dx + dy * dy
-            if i == 0 and j == 0:
-                cost[0, 0] = d
-            elif i == 0:
-                cost[0, j] = cost[0, j - 1] + d
-            elif j == 0:
-                cost[i, 0] = cost[i - 1, 0] + d
-            else:
-                best = cost[i - 1, j - 1]
-                if cost[i - 1, j] < best:
-                    best = cost[i - 1, j]
-                if cost[i, j - 1] < best:
-                    best = cost[i, j - 1]
-                cost[i, j] = best + d
+        tx[i] = tn[i, 0]
+        ty[i] = tn[i, 1]
+    rx = np.empty(m)
+    ry = np.empty(m)
+    for p in range(m):  # reversed candidate: column k - i is contiguous in i
+        rx[p] = cn[m - 1 - p, 0]
+        ry[p] = cn[m - 1 - p, 1]
+    w = diag.shape[1]
+    flat = diag.reshape(-1)
+    for s in range(n + 2):
+        flat[s] = inf
+    dx = tx[0] - rx[m - 1]
+    dy = ty[0] - ry[m - 1]
+    flat[w] = inf
+    flat[w + 1] = dx * dx + dy * dy
+    flat[w + 2] = inf
+    uw = uint64(w)
+    for k in range(1, n + m - 1):
+        lo = max(0, k - m + 1)
+        b0 = uint64(k + 1) * uw + uint64(lo)  # the slot of cell lo - 1 on diagonal k (row k + 1)
+        diagonal_step(tx, ty, rx, ry, flat, b0, b0 - uw, b0 - uw - uw, k, lo, min(k, n - 1))
     i = n - 1
     j = m - 1
     length = 0
@@ -83,10 +103,11 @@ def path_kernel(tn, cn, cost, path):
         elif j == 0:
             i -= 1
         else:
-            diag = cost[i - 1, j - 1]
-            up = cost[i - 1, j]
-            left = cost[i, j - 1]
-            if diag <= up and diag <= left:
+            k = i + j
+            up = diag[k, i]  # D(i-1, j)
+            left = diag[k, i + 1]  # D(i, j-1)
+            dg = diag[k - 1, i]  # D(i-1, j-1)
+            if dg <= up and dg <= left:
                 i -= 1
                 j -= 1
             elif up <= left:
@@ -100,7 +121,7 @@ def path_kernel(tn, cn, cost, path):
         path[k, 1] = path[length - 1 - k, 1]
         path[length - 1 - k, 0] = a0
         path[length - 1 - k, 1] = a1
-    return cost[n - 1, m - 1], length
+    return diag[n + m - 1, n], length
 
 
 @njit(cache=True, nogil=True)
@@ -182,7 +203,6 @@ def dtw_path(target, candidate) -> tuple[float, np.ndarray]:
     """
     tn, cn, _, _ = normalized_pair(target, candidate)
     n, m = tn.shape[0], cn.shape[0]
-    cost = np.empty((n, m))
     path = np.empty((n + m - 1, 2), dtype=np.int64)
-    sq, length = path_kernel(tn, cn, cost, path)
+    sq, length = path_kernel(tn, cn, path_scratch(n, m), path)
     return float(np.sqrt(sq)), path[:length].copy()

@@ -140,10 +140,11 @@ def _apply(z, cn, dest):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out):
+def _icp(tn, cn, diag, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out):
     """The DTW/similarity iteration from (m, 2) `cn` as placed, whose warping path (the first
     `length` rows of `path`) costs `best`: out[:] = (Re z, Im z, tau_x, tau_y, squared cost,
-    fits accepted) of the fit of cn; later paths are searched within `radius` columns."""
+    fits accepted) of the fit of cn; later paths are searched within `radius` columns. diag,
+    cost: `path_kernel`'s and `band_kernel`'s scratch."""
     out[0] = 1.0
     out[1] = 0.0
     out[2] = 0.0
@@ -153,7 +154,7 @@ def _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, rad
         similarity_kernel(tn, cn, path, length, fit)
         _apply(fit, cn, moved)
         if it < 2:
-            sq, size = path_kernel(tn, moved, cost, spare)
+            sq, size = path_kernel(tn, moved, diag, spare)
         else:
             sq, size = band_kernel(tn, moved, path, length, radius, cost, spare)
         if not sq < best:
@@ -186,13 +187,14 @@ def _align_one(tn, cn, max_iter, tol, radius, starts, out):
     the lower, composed with the start's (fits + 1). Inlined into `_align_many`."""
     n = tn.shape[0]
     m = cn.shape[0]
+    diag = np.empty((n + m, n + 2))  # engine.metrics.dtw_path.path_scratch
     cost = np.empty((n, m))
     path = np.empty((n + m - 1, 2), dtype=np.int64)
     spare = np.empty((n + m - 1, 2), dtype=np.int64)
     moved = np.empty((m, 2))
     fit = np.empty(4)
-    best, length = path_kernel(tn, cn, cost, path)
-    _icp(tn, cn, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out)
+    best, length = path_kernel(tn, cn, diag, path)
+    _icp(tn, cn, diag, cost, path, spare, length, best, moved, fit, max_iter, tol, radius, out)
     if starts < 1:
         return
     mx, my = cn[:, 0].mean(), cn[:, 1].mean()
@@ -210,14 +212,14 @@ def _align_one(tn, cn, max_iter, tol, radius, starts, out):
     for k in range(starts):
         _start(2.0 * np.pi * k / starts, r, mx, my, z0)
         _apply(z0, cc, pc)
-        sq, size = path_kernel(tc, pc, cost, coarse_path)
+        sq, size = path_kernel(tc, pc, diag, coarse_path)
         if sq < first:
             first, turn = sq, k
     _start(2.0 * np.pi * turn / starts, r, mx, my, z0)
     _apply(z0, cn, placed)
-    first, first_len = path_kernel(tn, placed, cost, path)
+    first, first_len = path_kernel(tn, placed, diag, path)
     other = np.empty(6)
-    _icp(tn, placed, cost, path, spare, first_len, first, moved, fit, max_iter, tol, radius, other)
+    _icp(tn, placed, diag, cost, path, spare, first_len, first, moved, fit, max_iter, tol, radius, other)
     if not other[4] < out[4]:
         return
     # composed: z1 (z0 c + tau0) + tau1
