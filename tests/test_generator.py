@@ -134,7 +134,7 @@ def test_tune_scores_settings_on_the_tuning_split(gen):
 
 def test_refinement_settings_are_the_tuning_records_choice():
     """SCREEN, MAX_ROUNDS, MAX_NFEV and FREE_ENDS are what engine.evaluation.tune_refine chose
-    on the tuning split: the lowest median curve-pick DTW within the cost budget."""
+    on the tuning split: the lowest median curve-pick + balanced-pick DTW within the budget."""
     import json
 
     from engine.evaluation.tune_refine import BUDGET_S, KEYS, OUT
@@ -145,7 +145,7 @@ def test_refinement_settings_are_the_tuning_records_choice():
     assert rec["best"] == {"screen": fidelity.SCREEN, "max_rounds": refinement.MAX_ROUNDS,
                            "max_nfev": refinement.MAX_NFEV, "free_ends": refinement.FREE_ENDS}
     ok = [r for r in rec["results"] if r["median"]["seconds"] <= BUDGET_S]
-    best = min(ok, key=lambda r: r["median"]["curve"])
+    best = min(ok, key=lambda r: r["median"]["curve"] + r["median"]["balanced"])
     assert {key: best[key] for key in KEYS} == rec["best"]
 
 
@@ -160,3 +160,21 @@ def test_tune_refine_scores_settings_on_the_tuning_split(gen):
         m = r["median"]
         assert m["curve"] >= 0 and m["seconds"] > 0
         assert m["balanced_gap"] == pytest.approx(m["balanced"] - m["curve"])
+
+
+def test_tune_refine_merge_joins_runs_and_chooses_again():
+    from engine.evaluation.tune_refine import _record, merge
+
+    def res(rounds, curve, balanced, seconds):
+        return {"screen": 6, "max_rounds": rounds, "max_nfev": 12, "free_ends": True,
+                "median": {"curve": curve, "balanced": balanced, "seconds": seconds}}
+
+    # 8 beats 16 on curve + balanced (0.65 < 0.68), not on curve alone; 32 is over the budget
+    a = _record(144, "hybrid", [res(8, 0.25, 0.40, 0.5), res(16, 0.23, 0.45, 0.9)])
+    b = _record(144, "hybrid", [res(24, 0.22, 0.40, 1.1), res(32, 0.21, 0.38, 2.9)])
+    assert a["best"]["max_rounds"] == 8 and b["best"]["max_rounds"] == 24
+    joined = merge([a, b])
+    assert [r["max_rounds"] for r in joined["results"]] == [8, 16, 24, 32]
+    assert joined["best"] == {"screen": 6, "max_rounds": 24, "max_nfev": 12, "free_ends": True}
+    with pytest.raises(ValueError, match="n_curves"):
+        merge([a, _record(48, "hybrid", [res(8, 0.2, 0.4, 0.5)])])

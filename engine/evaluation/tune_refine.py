@@ -13,12 +13,14 @@ records the picks:
 
 Medians over curves are reported per setting, with the study's two balanced figures from
 them (`balanced_gap` = median balanced DTW - median curve DTW, `balanced_l_ratio` = median
-balanced L_smooth / median curve L_smooth); the setting with the lowest median `curve`
-figure whose median `seconds` is within the cost budget (1 s per preset, so 2 s) is `best`.
+balanced L_smooth / median curve L_smooth); the setting with the lowest sum of the median
+`curve` and `balanced` figures (the study's headline pick and the product's default preset's)
+whose median `seconds` is within the cost budget (`BUDGET_S`) is `best`.
 Run ``python -m engine.evaluation.tune_refine [--n 48] [--only I,J] [--out FILE]``; the
-committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10`` writes (it
-was made as two processes side by side, ``--only 8`` and ``--only 10``, their results lists
-joined; one process gives the same DTW figures, and seconds that vary from run to run), and
+committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10,13,15,17,16,18,19``
+writes (it was made as two processes side by side, ``--only 8,10,13,15,17 --out a.json`` and
+``--only 16,18,19 --out b.json``, joined by ``--merge a.json b.json``; one process gives the
+same DTW figures, and seconds that vary from run to run and from machine to machine), and
 `engine.synthesis.fidelity.SCREEN` and `engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` /
 `FREE_ENDS` hold its choice.
 """
@@ -36,10 +38,17 @@ import numpy as np
 # screening and free ends
 SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
             (4, 12, 12, False), (1, 8, 12, True), (2, 8, 12, True), (4, 8, 12, True),
-            (6, 8, 12, True), (4, 12, 12, True), (6, 16, 12, True))
+            (6, 8, 12, True), (4, 12, 12, True), (6, 16, 12, True), (6, 24, 12, True),
+            (6, 32, 12, True), (8, 24, 12, True), (10, 24, 12, True), (12, 24, 12, True),
+            (8, 24, 16, True), (6, 24, 16, True), (8, 24, 24, True), (12, 24, 16, True))
 KEYS = ("screen", "max_rounds", "max_nfev", "free_ends")
 OUT = Path(__file__).resolve().parents[1] / "data" / "refine_tuning.json"
-BUDGET_S = 2.0  # two refinements of k = 3 at <= 1 s each
+# The issue's budget is 1 s per preset for one process alone on one core (what
+# bench/bench_fidelity.py times, curve preset); these runs time both presets, two processes
+# side by side. On the record's machine setting (6, 16, 12) took 1.99 s here and 0.73 s
+# alone, so 1 s alone is about 1.99 / 0.73 = 2.73 s here. (The same code has refined in
+# 0.22 s alone on another day's machine: seconds are the machine's, the DTWs are not.)
+BUDGET_S = 2.73
 K = 3
 
 
@@ -78,13 +87,28 @@ def tune(n: int = 48, settings=SETTINGS, generator=None, progress=None) -> dict:
             r.append(figures)
         if progress is not None:
             progress(i + 1, n, time.perf_counter() - t0, _medians(settings, rows))
-    results = _medians(settings, rows)
+    return _record(n, str(generator), _medians(settings, rows))
+
+
+def _record(n: int, generator: str, results: list[dict]) -> dict:
     ok = [r for r in results if r["median"]["seconds"] <= BUDGET_S] or results
-    best = min(ok, key=lambda r: r["median"]["curve"])
-    return {"split": "tune", "n_curves": n, "dtw_mode": "plain", "generator": str(generator),
-            "k": K, "criterion": f"lowest median curve-pick DTW with median seconds <= {BUDGET_S}",
+    best = min(ok, key=lambda r: r["median"]["curve"] + r["median"]["balanced"])
+    return {"split": "tune", "n_curves": n, "dtw_mode": "plain", "generator": generator,
+            "k": K,
+            "criterion": f"lowest median curve-pick + median balanced-pick DTW with median seconds <= {BUDGET_S}",
             "results": results,
             "best": {key: best[key] for key in KEYS}}
+
+
+def merge(records: list[dict]) -> dict:
+    """One record from several runs on the same curves (e.g. processes side by side, each
+    with its own --only): their results joined, `best` chosen again over all of them."""
+    first = records[0]
+    for r in records[1:]:
+        for key in ("split", "n_curves", "dtw_mode", "generator", "k"):
+            if r[key] != first[key]:
+                raise ValueError(f"records differ in {key}: {first[key]!r} and {r[key]!r}")
+    return _record(first["n_curves"], first["generator"], [x for r in records for x in r["results"]])
 
 
 def _medians(settings, rows) -> list[dict]:
@@ -106,7 +130,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=OUT, help=f"record (default {OUT})")
     p.add_argument("--only", type=str, default=None,
                    help="indices into SETTINGS to run, comma-separated (default: all)")
+    p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="RECORD",
+                   help="join these records (runs on the same curves) into --out instead of running")
     a = p.parse_args(argv)
+    if a.merge:
+        rec = merge([json.loads(f.read_text()) for f in a.merge])
+        with atomic_open(a.out, "w") as f:
+            json.dump(rec, f, indent=1)
+        print(f"best: {rec['best']} -> {a.out}")
+        return
     settings = SETTINGS if a.only is None else tuple(SETTINGS[int(i)] for i in a.only.split(","))
 
     def show(done, n, seconds, results):

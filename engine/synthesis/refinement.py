@@ -58,8 +58,8 @@ from engine.synthesis.pool import read_only
 
 __all__ = ["Refinement", "refine", "refine_screened"]
 
-MAX_ROUNDS = 16  # path recomputations at most (chosen on the tuning split: 16 beat 8, 8 beat 4)
-MAX_NFEV = 12  # least_squares evaluations per round (each with a Jacobian)
+MAX_ROUNDS = 24  # path recomputations at most (chosen on the tuning split, engine.evaluation.tune_refine)
+MAX_NFEV = 16  # least_squares evaluations per round (each with a Jacobian)
 FREE_ENDS = True  # a motion between locks may move them (module doc, step 3)
 SCREEN_ROUNDS = 1  # rounds every start of `refine_screened` runs before the best go on
 MAX_STEP_RATIO = 3.0
