@@ -313,3 +313,20 @@ def test_product_default_generator_is_the_tuning_splits_choice():
     assert record["choice"] == min(medians, key=medians.get) == DEFAULT_GENERATOR
     for r in record["generators"].values():
         assert r["median_curve_dtw"] == pytest.approx(float(np.median(r["curve_dtw"])))
+
+
+def test_choose_generator_merge_joins_runs_and_chooses_again():
+    from engine.evaluation.choose_generator import merge
+
+    def run(**medians):
+        return {"split": "tune", "n": 100, "refine": 3, "strategy": "combined", "dtw_mode": "plain",
+                "generators": {g: {"median_curve_dtw": m, "curve_dtw": [m], "seconds": 1.0}
+                               for g, m in medians.items()}}
+
+    joined = merge([run(hybrid=0.23), run(retrieval=0.22, model=0.28)])
+    assert list(joined["generators"]) == ["model", "retrieval", "hybrid"]
+    assert joined["choice"] == "retrieval"
+    other = run(model=0.2)
+    other["n"] = 48
+    with pytest.raises(ValueError, match="differ in n"):
+        merge([run(hybrid=0.23), other])

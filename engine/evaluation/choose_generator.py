@@ -6,8 +6,11 @@ makes: `engine.synthesize(curve, strategy='combined', preset='curve', dtw_mode='
 seed=i, refine=3)` (every candidate aligned, the top 3 refined); recorded: the curve pick's
 DTW. The generator with the lowest median is the product default
 (`engine.options.DEFAULT_GENERATOR`, checked by a test against the record). Run
-``python -m engine.evaluation.choose_generator [--n 100] [--out FILE]``; the committed record
-is `engine/data/generator_choice.json`.
+``python -m engine.evaluation.choose_generator [--n 100] [--generators G,H] [--out FILE]``; the
+committed record is `engine/data/generator_choice.json`, what ``--n 100`` writes (it was made as
+two processes side by side, ``--generators hybrid --out a.json`` and ``--generators
+model,retrieval --out b.json``, joined by ``--merge a.json b.json``; one process gives the same
+DTW figures).
 """
 
 from __future__ import annotations
@@ -21,10 +24,10 @@ import numpy as np
 
 from engine.atomic import atomic_open
 from engine.model import make_valset
-from engine.options import GENERATORS
+from engine.options import GENERATORS, check_choice
 from engine.synthesis.pipeline import synthesize
 
-__all__ = ["OUT", "compare", "main"]
+__all__ = ["OUT", "compare", "main", "merge"]
 
 OUT = Path(__file__).resolve().parents[1] / "data" / "generator_choice.json"
 
@@ -45,16 +48,45 @@ def compare(n: int = 100, generators=GENERATORS, refine: int = 3, progress=print
         out["generators"][gen] = {"median_curve_dtw": float(np.median(values)),
                                   "curve_dtw": values, "seconds": time.perf_counter() - t0}
         progress(f"{gen}: median curve-pick DTW {np.median(values):.4f} ({time.perf_counter() - t0:.0f} s)")
-    out["choice"] = min(out["generators"], key=lambda g: out["generators"][g]["median_curve_dtw"])
-    return out
+    return _chosen(out)
+
+
+def _chosen(record: dict) -> dict:
+    record["choice"] = min(record["generators"], key=lambda g: record["generators"][g]["median_curve_dtw"])
+    return record
+
+
+def merge(records: list[dict]) -> dict:
+    """One record from runs on the same curves with different generators: their generators
+    joined (in GENERATORS order), the choice made again over all of them."""
+    first = records[0]
+    for r in records[1:]:
+        for key in ("split", "n", "refine", "strategy", "dtw_mode"):
+            if r[key] != first[key]:
+                raise ValueError(f"records differ in {key}: {first[key]!r} and {r[key]!r}")
+    runs = {g: v for r in records for g, v in r["generators"].items()}
+    out = {key: first[key] for key in ("split", "n", "refine", "strategy", "dtw_mode")}
+    out["generators"] = {g: runs[g] for g in GENERATORS if g in runs}
+    return _chosen(out)
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=100)
     p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--generators", default=",".join(GENERATORS),
+                   help="generators to compare, comma-separated (default: all)")
+    p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="RECORD",
+                   help="join these records (runs on the same curves) into --out instead of running")
     a = p.parse_args(argv)
-    record = compare(a.n)
+    if a.merge:
+        record = merge([json.loads(f.read_text()) for f in a.merge])
+    else:
+        try:
+            gens = tuple(check_choice("generator", g, GENERATORS) for g in a.generators.split(","))
+        except ValueError as e:
+            p.error(str(e))
+        record = compare(a.n, gens)
     with atomic_open(a.out) as fh:
         fh.write(json.dumps(record, indent=1) + "\n")
     print(f"choice: {record['choice']}; wrote {a.out}")
