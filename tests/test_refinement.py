@@ -64,10 +64,13 @@ def test_balanced_refinement_never_raises_the_dtw():
     own = refine("RRRR", CRANK_ROCKER, target, w_c=0.5, w_s=0.5, **kw)
     assert not own.improved and own.dtw == own.start_dtw
     np.testing.assert_array_equal(own.joints, CRANK_ROCKER)
-    near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, **kw)
+    # the settings this case was found with (16 rounds of 12 evaluations): there rounds on
+    # the path alone go on where a balanced one is refused (2.25 without them); with the
+    # defaults (24 of 16) its first round lands where both are refused, at 2.26
+    near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, max_rounds=16, max_nfev=12, **kw)
     _check_reported(near, target, False)
     assert near.improved and near.dtw < near.start_dtw and near.score < near.start_score
-    assert near.dtw < 1.0  # rounds on the path alone go on where a balanced one is refused (2.25 without)
+    assert near.dtw < 1.0
     smooth = refine("RRRR", CRANK_ROCKER, target, w_c=0.0, w_s=1.0, **kw)
     assert smooth.improved and smooth.l_smooth < own.l_smooth and smooth.dtw > own.dtw
 
