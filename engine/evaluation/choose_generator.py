@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_open
+from engine.evaluation.records import same_run
 from engine.model import make_valset
 from engine.options import GENERATORS, check_choice
 from engine.synthesis.pipeline import synthesize
@@ -59,13 +60,10 @@ def _chosen(record: dict) -> dict:
 def merge(records: list[dict]) -> dict:
     """One record from runs on the same curves with different generators: their generators
     joined (in GENERATORS order), the choice made again over all of them."""
-    first = records[0]
-    for r in records[1:]:
-        for key in ("split", "n", "refine", "strategy", "dtw_mode"):
-            if r[key] != first[key]:
-                raise ValueError(f"records differ in {key}: {first[key]!r} and {r[key]!r}")
+    keys = ("split", "n", "refine", "strategy", "dtw_mode")
+    first = same_run(records, keys)
     runs = {g: v for r in records for g, v in r["generators"].items()}
-    out = {key: first[key] for key in ("split", "n", "refine", "strategy", "dtw_mode")}
+    out = {key: first[key] for key in keys}
     out["generators"] = {g: runs[g] for g in GENERATORS if g in runs}
     return _chosen(out)
 

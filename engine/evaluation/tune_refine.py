@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.evaluation.records import same_run
+
 # (screen, max_rounds, max_nfev, free_ends); (1, 8, 12, False) is the refinement before
 # screening and free ends
 SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
@@ -103,11 +105,7 @@ def _record(n: int, generator: str, results: list[dict]) -> dict:
 def merge(records: list[dict]) -> dict:
     """One record from several runs on the same curves (e.g. processes side by side, each
     with its own --only): their results joined, `best` chosen again over all of them."""
-    first = records[0]
-    for r in records[1:]:
-        for key in ("split", "n_curves", "dtw_mode", "generator", "k"):
-            if r[key] != first[key]:
-                raise ValueError(f"records differ in {key}: {first[key]!r} and {r[key]!r}")
+    first = same_run(records, ("split", "n_curves", "dtw_mode", "generator", "k"))
     return _record(first["n_curves"], first["generator"], [x for r in records for x in r["results"]])
 
 
@@ -133,12 +131,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="RECORD",
                    help="join these records (runs on the same curves) into --out instead of running")
     a = p.parse_args(argv)
-    if a.merge:
-        rec = merge([json.loads(f.read_text()) for f in a.merge])
-        with atomic_open(a.out, "w") as f:
-            json.dump(rec, f, indent=1)
-        print(f"best: {rec['best']} -> {a.out}")
-        return
     settings = SETTINGS if a.only is None else tuple(SETTINGS[int(i)] for i in a.only.split(","))
 
     def show(done, n, seconds, results):
@@ -150,7 +142,10 @@ def main(argv: list[str] | None = None) -> None:
                   f"balanced gap {m['balanced_gap']:+.3f} L ratio {m['balanced_l_ratio']:.3f} "
                   f"{m['seconds']:.2f} s", flush=True)
 
-    rec = tune(a.n, settings, progress=show)
+    if a.merge:
+        rec = merge([json.loads(f.read_text()) for f in a.merge])
+    else:
+        rec = tune(a.n, settings, progress=show)
     with atomic_open(a.out, "w") as f:
         json.dump(rec, f, indent=1)
     print(f"best: {rec['best']} -> {a.out}")
