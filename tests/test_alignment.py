@@ -117,6 +117,44 @@ def test_band_kernel_bounds():
     assert set(map(tuple, steps)) <= {(0, 1), (1, 0), (1, 1)}
 
 
+def _banded_reference(tn, cn, path, radius):
+    """The banded DTW written out cell by cell: each row's band, every cell's three
+    predecessors checked against their rows' bands, the backtrack preferring diagonal, up, left."""
+    n, m = len(tn), len(cn)
+    band = [[m, 0] for _ in range(n)]
+    for i, j in path:
+        band[i] = [min(band[i][0], j), max(band[i][1], j)]
+    band = [(max(0, a - radius), min(m - 1, b + radius)) for a, b in band]
+    inside = lambda i, j: i >= 0 and j >= 0 and band[i][0] <= j <= band[i][1]
+    cost = {}
+    for i in range(n):
+        for j in range(band[i][0], band[i][1] + 1):
+            d = float(((tn[i] - cn[j]) ** 2).sum())
+            prev = [cost[q] for q in ((i - 1, j - 1), (i - 1, j), (i, j - 1)) if inside(*q)]
+            cost[i, j] = d if i == j == 0 else min(prev) + d
+    i, j, out = n - 1, m - 1, [(n - 1, m - 1)]
+    while (i, j) != (0, 0):
+        get = lambda q: cost[q] if inside(*q) else np.inf
+        diag, up, left = get((i - 1, j - 1)), get((i - 1, j)), get((i, j - 1))
+        i, j = (i - 1, j - 1) if diag <= up and diag <= left else (i - 1, j) if up <= left else (i, j - 1)
+        out.append((i, j))
+    return cost[n - 1, m - 1], out[::-1]
+
+
+@pytest.mark.parametrize("n, m", [(7, 12), (12, 7), (13, 13), (2, 5), (6, 1), (20, 31)])
+def test_band_kernel_matches_a_cell_by_cell_reference(n, m):
+    rng = np.random.default_rng(n * 100 + m)
+    tn, cn = _normalized(rng.normal(size=(n, 2)).cumsum(axis=0), rng.normal(size=(m, 2)).cumsum(axis=0))
+    path = np.empty((n + m - 1, 2), np.int64)
+    _, length = path_kernel(tn, cn * 0.8 + 0.1, path_scratch(n, m), path)  # another pair's path
+    out = np.empty_like(path)
+    for radius in (0, 1, 3, 40):
+        sq, size = band_kernel(tn, cn, path, length, radius, np.empty((n, m)), out)
+        ref_sq, ref_path = _banded_reference(tn, cn, path[:length], radius)
+        assert sq == ref_sq  # the same sums in the same order
+        assert [tuple(p) for p in out[:size]] == ref_path
+
+
 # ---- the similarity fit ---------------------------------------------------------------------
 
 def _umeyama(src, dst):

@@ -116,8 +116,10 @@ def test_one_simulate_batch_call_per_jacobian(monkeypatch):
     monkeypatch.setattr(refinement, "simulate_batch", counting)
     refine("RRRR", _perturbed(0), _target(), invariant=False, max_rounds=1)
     n_vars = CRANK_ROCKER.size
-    assert n_vars + 1 in calls  # a Jacobian: the point and its n_vars perturbations at once
-    assert set(calls) <= {1, n_vars + 1}
+    # a Jacobian: its n_vars perturbations at once, the point itself being least_squares' last
+    # evaluation (n_vars + 1 rows when it is not)
+    assert n_vars in calls
+    assert set(calls) <= {1, n_vars, n_vars + 1}
 
 
 def test_screened_refinement_goes_on_with_the_best_after_one_round():
@@ -146,3 +148,33 @@ def test_refine_rejects_bad_input():
         refine("RRRR", CRANK_ROCKER[:4], target, invariant=False)
     with pytest.raises(ValueError):
         refine("RRRR", CRANK_ROCKER, target, invariant=False, dtw_range=(0.0, -1.0))
+
+
+def test_residual_kernels_sum_to_the_metrics():
+    """The kernels' blocks square-sum to the DTW of the path's pairs, CV_s^2 and J_hat^2 as
+    engine.dtw_path and engine.smoothness compute them (module doc, step 2); a trial that
+    does not move as the state does gets the penalty row."""
+    from engine.metrics.dtw_path import dtw_path, normalized_pair
+    from engine.synthesis.refine_kernels import trial_paths, trial_residuals
+
+    target = _target()
+    b = engine.simulate_batch("RRRR", np.stack([_perturbed(3), _perturbed(4)]), coupler_only=True)
+    coupler = b.poses[:, :, 0].copy()
+    coupler[1, 7] = np.nan  # the second trial loses a pose
+    nv = int(b.n_valid[0])
+    paths, speeds, ok = np.empty((2, nv, 2)), np.empty((2, nv - 1)), np.empty(2, dtype=bool)
+    trial_paths(coupler, b.n_valid, b.n_backward, b.closed, True, int(b.n_backward[0]), 8, paths, speeds, ok)
+    assert ok.tolist() == [True, False]
+    traj = paths[0]
+    d, path = dtw_path(target, traj)
+    tn, _, mean, rms = normalized_pair(target, traj)
+    n_res = 2 * len(path) + 3 * nv - 7
+    bad = np.full(n_res, 7.0)
+    out = np.empty((2, n_res))
+    trial_residuals(paths, speeds, speeds.mean(axis=1), ok, np.ascontiguousarray(tn[path[:, 0]]),
+                    np.ascontiguousarray(path[:, 1]), mean, rms, 1.0, 1.0, 1.0, bad, out)
+    sm = engine.smoothness(traj)
+    blocks = np.split(out[0], [2 * len(path), 2 * len(path) + nv - 1])
+    assert [float(np.sum(x ** 2)) for x in blocks] == pytest.approx([d ** 2, sm.cv_s ** 2, sm.j_hat ** 2],
+                                                                      rel=1e-10)
+    np.testing.assert_array_equal(out[1], bad)

@@ -147,24 +147,29 @@ def band_kernel(tn, cn, path, length, radius, cost, out_path):
         lo[i] = max(0, lo[i] - radius)
         hi[i] = min(m - 1, hi[i] + radius)
     inf = np.inf
+    # The bands only move right (lo, hi non-decreasing: the path is monotone). Row i reads row
+    # i - 1 from `above`, padded with inf where that row has no cell: above[j + 1] = D(i-1, j).
+    above = np.full(m + 2, inf)
+    row = np.full(m + 2, inf)
     for i in range(n):
         tx = tn[i, 0]
         ty = tn[i, 1]
+        left = inf
         for j in range(lo[i], hi[i] + 1):
             dx = tx - cn[j, 0]
             dy = ty - cn[j, 1]
             d = dx * dx + dy * dy
+            c = min(min(above[j], above[j + 1]), left) + d  # D(i-1, j-1), D(i-1, j), D(i, j-1)
             if i == 0 and j == 0:
-                cost[0, 0] = d
-                continue
-            best = inf
-            if i > 0 and j > 0 and lo[i - 1] <= j - 1 <= hi[i - 1]:
-                best = cost[i - 1, j - 1]
-            if i > 0 and lo[i - 1] <= j <= hi[i - 1] and cost[i - 1, j] < best:
-                best = cost[i - 1, j]
-            if j > lo[i] and cost[i, j - 1] < best:
-                best = cost[i, j - 1]
-            cost[i, j] = best + d
+                c = d
+            cost[i, j] = c
+            row[j + 1] = c
+            left = c
+        if i + 1 < n:  # the next row reads [lo[i+1] - 1, hi[i+1]]: inf outside this band
+            row[lo[i]] = inf
+            for j in range(hi[i] + 1, hi[i + 1] + 1):
+                row[j + 1] = inf
+        above, row = row, above
     i = n - 1
     j = m - 1
     size = 0

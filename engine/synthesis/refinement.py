@@ -14,7 +14,10 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
    equals the gradient of the score there.
 3. `scipy.optimize.least_squares` (trust region reflective) minimizes them; its Jacobian is a
    forward difference through the simulator: the 2n perturbed mechanisms are simulated in ONE
-   `engine.simulate_batch` call per Jacobian. A trial mechanism whose motion is not of the
+   `engine.simulate_batch` call per Jacobian (its base point is least_squares' last
+   evaluation, whose residuals are kept), and the residuals of a batch come from the numba
+   kernels of `engine.synthesis.refine_kernels`, to the last bit those of the numpy
+   expressions of step 2. A trial mechanism whose motion is not of the
    state's kind gets large residuals (PENALTY). A crank that turns fully must keep doing so
    with as many poses. A motion between two locks (`free_ends`, the default) may move its
    locks: the trial is read at the state's crank angles, each clamped into the trial's own
@@ -55,6 +58,7 @@ from engine.metrics.smoothness import smoothness
 from engine.options import MIN_POSES
 from engine.runtime import one_blas_thread
 from engine.synthesis.pool import read_only
+from engine.synthesis.refine_kernels import trial_paths, trial_residuals
 
 __all__ = ["Refinement", "refine", "refine_screened"]
 
@@ -199,19 +203,24 @@ def _block_weights(cfg: _Settings, state: _State) -> tuple[float, float, float]:
     return float(f_path), float(f_cv), float(f_jerk)
 
 
-def _residuals(trajs: np.ndarray, target_n: np.ndarray, ti, pk, mean, rms, factors) -> np.ndarray:
-    """(B, R) residuals of B coupler paths (B, T, 2) for fixed correspondences."""
-    f_path, f_cv, f_jerk = factors
-    norm = (trajs - mean) / rms
-    blocks = [(f_path * (target_n[ti][None] - norm[:, pk])).reshape(len(trajs), -1)]
-    if f_cv > 0.0 or f_jerk > 0.0:
-        speed = np.hypot(*np.moveaxis(np.diff(trajs, axis=1), -1, 0))
-        s_bar = speed.mean(axis=1, keepdims=True)
-        t_1 = speed.shape[1]
-        blocks.append(f_cv * (speed - s_bar) / (s_bar * np.sqrt(t_1)))
-        jerk = np.diff(trajs, n=3, axis=1).reshape(len(trajs), -1)
-        blocks.append(f_jerk * jerk / (s_bar * np.sqrt(t_1 - 2)))
-    return np.concatenate(blocks, axis=1)
+def _residuals(coupler: np.ndarray, n_valid, n_back, closed, state: _State, fixed: bool,
+               terms: tuple, bad: np.ndarray) -> np.ndarray:
+    """(B, R) residuals (module doc, step 2) of B simulated trials: coupler (B, steps, 2),
+    n_valid, n_back, closed (B,) as `BatchMotion`'s, read at `state`'s poses (`fixed`: as
+    they are, else at its crank angles clamped into each trial's range); a trial that does
+    not move as the state does, or whose residuals are not finite, gets the row `bad` (R,).
+    terms: (the path's target points (L, 2), their pose indices (L,), mean (2,), rms,
+    (f_path, f_cv, f_jerk)) of `_round`."""
+    n, nv = coupler.shape[0], state.trajectory.shape[0]
+    f_path, f_cv, f_jerk = terms[4]
+    paths, ok = np.empty((n, nv, 2)), np.empty(n, dtype=bool)
+    speeds = np.empty((n, nv - 1 if f_cv > 0.0 or f_jerk > 0.0 else 0))
+    trial_paths(coupler, n_valid, n_back, closed, fixed, state.n_backward, MIN_POSES, paths, speeds, ok)
+    with np.errstate(all="ignore"):  # rows not ok hold anything; a trial that stands still
+        s_bar = speeds.mean(axis=1) if speeds.shape[1] else np.zeros(n)
+    out = np.empty((n, bad.size))
+    trial_residuals(paths, speeds, s_bar, ok, *terms[:4], f_path, f_cv, f_jerk, bad, out)
+    return out
 
 
 def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.ndarray:
@@ -221,37 +230,31 @@ def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.nd
     ti, pk = _correspondences(cfg, state)
     target_n, _, mean, rms = normalized_pair(cfg.target, state.trajectory)
     factors = _block_weights(cfg, state)
+    terms = (np.ascontiguousarray(target_n[ti]), np.ascontiguousarray(pk, dtype=np.int64),
+             np.asarray(mean, dtype=np.float64), float(rms), factors)
     nv = state.trajectory.shape[0]
-    r_start = _residuals(state.trajectory[None], target_n, ti, pk, mean, rms, factors)[0]
+    n_res = 2 * len(pk) + (3 * nv - 7 if factors[1] > 0.0 or factors[2] > 0.0 else 0)
+    one = np.ones(1, dtype=np.int64)
+    r_start = _residuals(state.trajectory[None], one * nv, one * state.n_backward,
+                         np.array([state.closed]), state, True, terms, np.zeros(n_res))[0]
     bad = PENALTY * (np.abs(r_start) + 1.0)
+    fixed = state.closed or not cfg.free_ends
+    last = [None, None]  # the last `fun` point and its residuals: the Jacobian's base row
 
     def simulate_rows(x_rows: np.ndarray) -> np.ndarray:
-        b = simulate_batch(cfg.mech_type, x_rows.reshape(-1, *shape), cfg.steps)
+        b = simulate_batch(cfg.mech_type, x_rows.reshape(-1, *shape), cfg.steps, coupler_only=True)
         counter[0] += len(x_rows)
-        if state.closed or not cfg.free_ends:
-            trajs = b.coupler[:, :nv]
-            ok = (b.n_valid == nv) & (b.n_backward == state.n_backward)
-        else:  # the state's crank angles, clamped into each trial's range (module doc, step 3)
-            g = np.arange(nv)[None] - state.n_backward + b.n_backward[:, None]
-            g = np.clip(g, 0, np.maximum(b.n_valid, 1)[:, None] - 1)
-            trajs = np.take_along_axis(b.coupler, g[..., None], axis=1)
-            ok = ~b.closed & (b.n_valid >= MIN_POSES)
-        ok &= np.isfinite(trajs).all(axis=(1, 2))
-        res = np.empty((len(x_rows), r_start.size))
-        if ok.any():
-            with np.errstate(invalid="ignore", divide="ignore"):  # a trial that stands still
-                res[ok] = _residuals(trajs[ok], target_n, ti, pk, mean, rms, factors)
-            ok &= np.isfinite(res).all(axis=1)
-        res[~ok] = bad
-        return res
+        return _residuals(b.poses[:, :, 0], b.n_valid, b.n_backward, b.closed, state, fixed, terms, bad)
 
     def fun(x):
-        return simulate_rows(x[None])[0]
+        last[0], last[1] = x.copy(), simulate_rows(x[None])[0]
+        return last[1]
 
-    def jac(x):
+    def jac(x):  # least_squares asks for it at the point `fun` was last evaluated at
         h = FD_STEP * size
-        rows = np.vstack([x, x + h * np.eye(x.size)])
-        res = simulate_rows(rows)
+        if last[0] is not None and np.array_equal(last[0], x):
+            return ((simulate_rows(x + h * np.eye(x.size)) - last[1]) / h).T
+        res = simulate_rows(np.vstack([x, x + h * np.eye(x.size)]))
         return ((res[1:] - res[0]) / h).T
 
     with one_blas_thread():
