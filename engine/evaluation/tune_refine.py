@@ -17,10 +17,11 @@ balanced L_smooth / median curve L_smooth); the setting with the lowest sum of t
 `curve` and `balanced` figures (the study's headline pick and the product's default preset's)
 whose median `seconds` is within the cost budget (`BUDGET_S`) is `best`.
 Run ``python -m engine.evaluation.tune_refine [--n 48] [--only I,J] [--out FILE]``; the
-committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10,13,15,17,16,18,19``
-writes (it was made as two processes side by side, ``--only 8,10,13,15,17 --out a.json`` and
-``--only 16,18,19 --out b.json``, joined by ``--merge a.json b.json``; one process gives the
-same DTW figures, and seconds that vary from run to run and from machine to machine), and
+committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10,13,15,17,16,19,18``
+writes (it was made as processes two at a time side by side, ``--only 17,16`` beside ``--only
+19,18``, then ``--only 8,10`` beside ``--only 13,15``, each with its own ``--out``, joined by
+``--merge`` in the order 8,10 / 13,15 / 17,16 / 19,18; one process gives the same DTW figures,
+and seconds that vary from run to run and from machine to machine), and
 `engine.synthesis.fidelity.SCREEN` and `engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` /
 `FREE_ENDS` hold its choice.
 """
@@ -45,12 +46,17 @@ SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, 
             (8, 24, 16, True), (6, 24, 16, True), (8, 24, 24, True), (12, 24, 16, True))
 KEYS = ("screen", "max_rounds", "max_nfev", "free_ends")
 OUT = Path(__file__).resolve().parents[1] / "data" / "refine_tuning.json"
-# The issue's budget is 1 s per preset for one process alone on one core (what
-# bench/bench_fidelity.py times, curve preset); these runs time both presets, two processes
-# side by side. On the record's machine setting (6, 16, 12) took 1.99 s here and 0.73 s
-# alone, so 1 s alone is about 1.99 / 0.73 = 2.73 s here. (The same code has refined in
-# 0.22 s alone on another day's machine: seconds are the machine's, the DTWs are not.)
-BUDGET_S = 2.73
+# The budget is the tighter of the issue's two costs, converted to these runs (both presets,
+# two processes side by side) on the record's machine with setting (6, 24, 16), which took
+# 1.55 s in them:
+# - refinement, 1 s per preset for one process alone on one core (what
+#   bench/bench_fidelity.py times, curve preset): that setting took 0.60 s alone, so 1 s alone
+#   is about 1.55 / 0.60 = 2.58 s here;
+# - the study, 15 minutes on 2 cores (`smoothsynth evaluate`, nearly all of it refinement):
+#   802 s with that setting, so 900 s is about 1.55 * 900 / 802 = 1.74 s here.
+# (The same code has refined in 0.22 s alone on another day's machine: seconds are the
+# machine's, the DTWs are not.)
+BUDGET_S = 1.74
 K = 3
 
 
