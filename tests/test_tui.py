@@ -16,7 +16,7 @@ import asyncio
 import time
 
 import pytest
-from tui_driver import GEN, GEN_B, BrokenGen, SlowGen, drive, expected_pool, settle
+from tui_driver import GEN, GEN_B, BrokenGen, HeldGen, SlowGen, drive, expected_pool, settle
 
 import engine
 from tui.app import STRATEGIES, SmoothSynthApp, with_pick
@@ -220,17 +220,24 @@ def test_generator_key_cycles_the_generators():
 
 
 def test_escape_cancels_a_running_worker():
+    gen = HeldGen(GEN)
+
     async def scenario(app, pilot, notes):
         pool = app.pool
+        gen.hold()  # the next run waits in its generator until released
         await pilot.press("s")
         running = app.running
         await pilot.press("escape")
         state = (app.running, app.strategy, app.pool is pool)
-        await pilot.pause(2.5)  # the cancelled run finishes in its thread: its result is dropped
+        gen.release()  # the cancelled run goes on in its thread: what it posts is dropped
+        await app.workers.wait_for_complete()
+        await pilot.pause()
         return running, state, app.pool is pool, list(notes)
 
-    _, (running, state, kept, notes) = drive(scenario, generator=SlowGen(GEN, 1.0))
-    assert running and state == (False, "combined", True) and kept
+    _, (running, state, kept, notes) = drive(scenario, generator=gen)
+    assert running
+    assert state == (False, "combined", True)
+    assert kept
     assert any("cancelled" in text for _, text in notes)
 
 

@@ -11,6 +11,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads
 import asyncio
 import csv
 import io
+import threading
 import time
 from pathlib import Path
 
@@ -44,6 +45,26 @@ class SlowGen:
 
     def decode(self, *args, **kw):
         time.sleep(self.delay)
+        return self.gen.decode(*args, **kw)
+
+
+class HeldGen:
+    """A generator whose decode, once `hold()` is called, waits until `release()` (a run that
+    is still running when the test looks, however slow the machine)."""
+
+    def __init__(self, gen) -> None:
+        self.gen, self.open = gen, threading.Event()
+        self.open.set()
+
+    def hold(self) -> None:
+        self.open.clear()
+
+    def release(self) -> None:
+        self.open.set()
+
+    def decode(self, *args, **kw):
+        if not self.open.wait(60):
+            raise TimeoutError("HeldGen was never released")
         return self.gen.decode(*args, **kw)
 
 
