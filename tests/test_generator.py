@@ -143,7 +143,8 @@ def test_refinement_settings_are_the_tuning_records_choice():
     rec = json.loads(OUT.read_text())
     assert rec["split"] == "tune" and rec["n_curves"] >= 48 and rec["k"] == fidelity.DEFAULT_REFINE
     assert rec["best"] == {"screen": fidelity.SCREEN, "max_rounds": refinement.MAX_ROUNDS,
-                           "max_nfev": refinement.MAX_NFEV, "free_ends": refinement.FREE_ENDS}
+                           "max_nfev": refinement.MAX_NFEV, "free_ends": refinement.FREE_ENDS,
+                           "backtrack": refinement.BACKTRACK}
     ok = [r for r in rec["results"] if r["median"]["seconds"] <= BUDGET_S]
     best = min(ok, key=lambda r: r["median"]["curve"] + r["median"]["balanced"])
     assert {key: best[key] for key in KEYS} == rec["best"]
@@ -175,6 +176,6 @@ def test_tune_refine_merge_joins_runs_and_chooses_again():
     assert a["best"]["max_rounds"] == 8 and b["best"]["max_rounds"] == 24
     joined = merge([a, b])
     assert [r["max_rounds"] for r in joined["results"]] == [8, 16, 24, 32]
-    assert joined["best"] == {"screen": 6, "max_rounds": 24, "max_nfev": 12, "free_ends": True}
+    assert joined["best"] == {"screen": 6, "max_rounds": 24, "max_nfev": 12, "free_ends": True, "backtrack": 0}
     with pytest.raises(ValueError, match="n_curves"):
         merge([a, _record(48, "hybrid", [res(8, 0.2, 0.4, 0.5)])])

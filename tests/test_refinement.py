@@ -64,10 +64,11 @@ def test_balanced_refinement_never_raises_the_dtw():
     own = refine("RRRR", CRANK_ROCKER, target, w_c=0.5, w_s=0.5, **kw)
     assert not own.improved and own.dtw == own.start_dtw
     np.testing.assert_array_equal(own.joints, CRANK_ROCKER)
-    # the settings this case was found with (16 rounds of 12 evaluations): there rounds on
+    # the settings this case was found with (16 rounds of 12, no halved steps): there rounds on
     # the path alone go on where a balanced one is refused (2.25 without them); with the
     # defaults (24 of 16) its first round lands where both are refused, at 2.26
-    near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, max_rounds=16, max_nfev=12, **kw)
+    near = refine("RRRR", _perturbed(3, 0.02), target, w_c=0.5, w_s=0.5, max_rounds=16, max_nfev=12,
+                  backtrack=0, **kw)
     _check_reported(near, target, False)
     assert near.improved and near.dtw < near.start_dtw and near.score < near.start_score
     assert near.dtw < 1.0
@@ -178,3 +179,20 @@ def test_residual_kernels_sum_to_the_metrics():
     assert [float(np.sum(x ** 2)) for x in blocks] == pytest.approx([d ** 2, sm.cv_s ** 2, sm.j_hat ** 2],
                                                                       rel=1e-10)
     np.testing.assert_array_equal(out[1], bad)
+
+
+def test_a_refused_step_is_tried_again_at_half_length(monkeypatch):
+    """A round whose least-squares step overshoots (here made four times as long) is refused;
+    with backtrack=2 its quarter, the step least_squares found, is kept."""
+    real = refinement._round
+
+    def overshooting(cfg, state, max_nfev, counter):
+        return state.joints + 4.0 * (real(cfg, state, max_nfev, counter) - state.joints)
+
+    monkeypatch.setattr(refinement, "_round", overshooting)
+    target, start = _target(), _perturbed(0)
+    plain = refine("RRRR", start, target, invariant=False, max_rounds=1, backtrack=0)
+    halved = refine("RRRR", start, target, invariant=False, max_rounds=1, backtrack=2)
+    assert not plain.improved and plain.rounds == 0
+    assert halved.improved and halved.rounds == 1 and halved.dtw < 0.5 * halved.start_dtw
+    _check_reported(halved, target, False)

@@ -17,13 +17,14 @@ balanced L_smooth / median curve L_smooth); the setting with the lowest sum of t
 `curve` and `balanced` figures (the study's headline pick and the product's default preset's)
 whose median `seconds` is within the cost budget (`BUDGET_S`) is `best`.
 Run ``python -m engine.evaluation.tune_refine [--n 48] [--only I,J] [--out FILE]``; the
-committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only 8,10,13,15,17,16,19,18``
-writes (it was made as processes two at a time side by side, ``--only 17,16`` beside ``--only
-19,18``, then ``--only 8,10`` beside ``--only 13,15``, each with its own ``--out``, joined by
-``--merge`` in the order 8,10 / 13,15 / 17,16 / 19,18; one process gives the same DTW figures,
-and seconds that vary from run to run and from machine to machine), and
+committed record is `engine/data/refine_tuning.json`, what ``--n 144 --only
+8,10,13,15,17,16,19,18,20,21`` writes (it was made as processes two at a time side by side,
+``--only 17,16`` beside ``--only 19,18``, then ``--only 8,10`` beside ``--only 13,15``, each
+with its own ``--out``, joined by ``--merge`` in the order 8,10 / 13,15 / 17,16 / 19,18; then
+``--only 20`` beside ``--only 21``, joined with that record by ``--merge``; one process gives
+the same DTW figures, and seconds that vary from run to run and from machine to machine), and
 `engine.synthesis.fidelity.SCREEN` and `engine.synthesis.refinement.MAX_ROUNDS` / `MAX_NFEV` /
-`FREE_ENDS` hold its choice.
+`FREE_ENDS` / `BACKTRACK` hold its choice.
 """
 
 from __future__ import annotations
@@ -37,14 +38,16 @@ import numpy as np
 
 from engine.evaluation.records import same_run
 
-# (screen, max_rounds, max_nfev, free_ends); (1, 8, 12, False) is the refinement before
-# screening and free ends
-SETTINGS = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
+# (screen, max_rounds, max_nfev, free_ends, backtrack); (1, 8, 12, False, 0) is the refinement
+# before screening and free ends
+_EARLIER = ((1, 8, 12, False), (2, 8, 12, False), (4, 8, 12, False), (6, 8, 12, False),
             (4, 12, 12, False), (1, 8, 12, True), (2, 8, 12, True), (4, 8, 12, True),
             (6, 8, 12, True), (4, 12, 12, True), (6, 16, 12, True), (6, 24, 12, True),
             (6, 32, 12, True), (8, 24, 12, True), (10, 24, 12, True), (12, 24, 12, True),
             (8, 24, 16, True), (6, 24, 16, True), (8, 24, 24, True), (12, 24, 16, True))
-KEYS = ("screen", "max_rounds", "max_nfev", "free_ends")
+SETTINGS = tuple(s + (0,) for s in _EARLIER) + ((6, 24, 16, True, 1), (6, 24, 16, True, 2))
+KEYS = ("screen", "max_rounds", "max_nfev", "free_ends", "backtrack")
+DEFAULTS = {"backtrack": 0}  # what a record made before a key existed ran with
 OUT = Path(__file__).resolve().parents[1] / "data" / "refine_tuning.json"
 # The budget is the tighter of the issue's two costs, converted to these runs (both presets,
 # two processes side by side) on the record's machine with setting (6, 24, 16), which took
@@ -99,6 +102,7 @@ def tune(n: int = 48, settings=SETTINGS, generator=None, progress=None) -> dict:
 
 
 def _record(n: int, generator: str, results: list[dict]) -> dict:
+    results = [{**DEFAULTS, **r} for r in results]  # rows made before a key existed
     ok = [r for r in results if r["median"]["seconds"] <= BUDGET_S] or results
     best = min(ok, key=lambda r: r["median"]["curve"] + r["median"]["balanced"])
     return {"split": "tune", "n_curves": n, "dtw_mode": "plain", "generator": generator,
@@ -143,8 +147,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{done}/{n} curves, {seconds:.0f} s", flush=True)
         for r in results:
             m = r["median"]
-            print(f"  screen {r['screen']} rounds {r['max_rounds']} nfev {r['max_nfev']} free ends "
-                  f"{r['free_ends']}: curve {m['curve']:.3f} "
+            print(f"  screen {r['screen']} rounds {r['max_rounds']} nfev {r['max_nfev']} "
+                  f"backtrack {r['backtrack']} free ends {r['free_ends']}: curve {m['curve']:.3f} "
                   f"balanced gap {m['balanced_gap']:+.3f} L ratio {m['balanced_l_ratio']:.3f} "
                   f"{m['seconds']:.2f} s", flush=True)
 

@@ -34,8 +34,12 @@ The variables are all joint coordinates (the type is fixed, every joint free). A
    mechanism still turns as before: a full turn stays a full turn with as many poses
    and a motion between locks stays one (with `free_ends=False` also with as many poses on
    each side of the initial pose), and the path stays continuous (the largest step at most
-   `max_step_ratio` times the start's: no jump to the other assembly branch). Otherwise
-   refinement stops. So the result is never worse than the start.
+   `max_step_ratio` times the start's: no jump to the other assembly branch). A result that
+   fails these is tried again `backtrack` times at half the step before (the start plus
+   1/2, 1/4, ... of the way to it: the linear model of fixed correspondences overshoots
+   where the true path would pair other points), each judged by the same rules, before the
+   retries of step 3; when none is kept, refinement stops. So the result is never worse
+   than the start.
 
 `refine_screened` runs several starts a round each and goes on with the best (the start that
 refines best is often not the one that scored best before).
@@ -68,6 +72,7 @@ FREE_ENDS = True  # a motion between locks may move them (module doc, step 3)
 SCREEN_ROUNDS = 1  # rounds every start of `refine_screened` runs before the best go on
 MAX_STEP_RATIO = 3.0
 FD_STEP = 1e-6  # forward-difference step, relative to the mechanism's size
+BACKTRACK = 1  # halvings of a refused round's step tried before its retries (chosen on the tuning split)
 PENALTY = 10.0  # residual factor of a trial mechanism that does not turn as the start does
 
 
@@ -126,6 +131,7 @@ class _Settings:
     loss_lo: float
     loss_span: float
     free_ends: bool
+    backtrack: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,13 +291,14 @@ class _Run:
 
 def _begin(mech_type: str, joints, target, *, invariant: bool, steps: int = 360, alpha: float = 0.5,
            w_c: float = 1.0, w_s: float = 0.0, dtw_range=(0.0, 1.0), loss_range=(0.0, 1.0),
-           free_ends: bool = FREE_ENDS) -> _Run:
+           free_ends: bool = FREE_ENDS, backtrack: int = BACKTRACK) -> _Run:
     """The run of `refine` before its first round (its arguments; MechanismError as refine)."""
     t0 = time.perf_counter()
     d_lo, d_span = _span(dtw_range, "dtw_range")
     l_lo, l_span = _span(loss_range, "loss_range")
     cfg = _Settings(mech_type, np.asarray(target, dtype=np.float64), bool(invariant), int(steps),
-                    float(alpha), float(w_c), float(w_s), d_lo, d_span, l_lo, l_span, bool(free_ends))
+                    float(alpha), float(w_c), float(w_s), d_lo, d_span, l_lo, l_span, bool(free_ends),
+                    int(backtrack))
     j0 = np.array(joints, dtype=np.float64)
     validate(mech_type, j0)
     start = _evaluate(cfg, j0)
@@ -307,11 +314,14 @@ def _advance(run: _Run, rounds: int, max_nfev: int, max_step_ratio: float) -> _R
     cfg, start, state = run.cfg, run.start, run.state
     counter, kept, stopped = [run.evaluations], run.rounds, run.stopped
     def kept_round(round_cfg: _Settings) -> _State | None:
-        new = _evaluate(cfg, _round(round_cfg, state, int(max_nfev), counter))
-        counter[0] += 1
-        ok = (new is not None and new.score < state.score and (cfg.w_c == 0.0 or new.dtw < state.dtw)
-              and _turns_as_before(cfg, new, start, max_step_ratio))
-        return new if ok else None
+        x = _round(round_cfg, state, int(max_nfev), counter)
+        for k in range(cfg.backtrack + 1):  # the step, then halves of it
+            new = _evaluate(cfg, x if k == 0 else state.joints + 0.5 ** k * (x - state.joints))
+            counter[0] += 1
+            if (new is not None and new.score < state.score and (cfg.w_c == 0.0 or new.dtw < state.dtw)
+                    and _turns_as_before(cfg, new, start, max_step_ratio)):
+                return new
+        return None
 
     for _ in range(0 if stopped else int(rounds)):
         new = kept_round(cfg)
@@ -341,7 +351,8 @@ def refine(mech_type: str, joints, target, *, invariant: bool, steps: int = 360,
            alpha: float = 0.5, w_c: float = 1.0, w_s: float = 0.0,
            dtw_range: tuple[float, float] = (0.0, 1.0), loss_range: tuple[float, float] = (0.0, 1.0),
            max_rounds: int = MAX_ROUNDS, max_nfev: int = MAX_NFEV,
-           max_step_ratio: float = MAX_STEP_RATIO, free_ends: bool = FREE_ENDS) -> Refinement:
+           max_step_ratio: float = MAX_STEP_RATIO, free_ends: bool = FREE_ENDS,
+           backtrack: int = BACKTRACK) -> Refinement:
     """Refine one mechanism (joints (n, 2), user units) towards the (n, 2) target (module doc).
 
     invariant: the pool's DTW mode. steps: poses per crank revolution. alpha, w_c, w_s: the
@@ -352,7 +363,8 @@ def refine(mech_type: str, joints, target, *, invariant: bool, steps: int = 360,
     reaches fewer than 8 poses.
     """
     run = _begin(mech_type, joints, target, invariant=invariant, steps=steps, alpha=alpha, w_c=w_c,
-                 w_s=w_s, dtw_range=dtw_range, loss_range=loss_range, free_ends=free_ends)
+                 w_s=w_s, dtw_range=dtw_range, loss_range=loss_range, free_ends=free_ends,
+                 backtrack=backtrack)
     return _finish(_advance(run, max_rounds, max_nfev, max_step_ratio))
 
 
