@@ -148,8 +148,10 @@ def band_kernel(tn, cn, path, length, radius, cost, out_path):
         hi[i] = min(m - 1, hi[i] + radius)
     inf = np.inf
     # The bands only move right (lo, hi non-decreasing: the path is monotone). Row i reads row
-    # i - 1 from `above`, padded with inf where that row has no cell: above[j + 1] = D(i-1, j).
+    # i - 1 from `above`, padded with inf where that row has no cell: above[j + 1] = D(i-1, j),
+    # and D(-1, -1) = 0 starts the path (D(0, 0) = d).
     above = np.full(m + 2, inf)
+    above[0] = 0.0
     row = np.full(m + 2, inf)
     for i in range(n):
         tx = tn[i, 0]
@@ -160,8 +162,6 @@ def band_kernel(tn, cn, path, length, radius, cost, out_path):
             dy = ty - cn[j, 1]
             d = dx * dx + dy * dy
             c = min(min(above[j], above[j + 1]), left) + d  # D(i-1, j-1), D(i-1, j), D(i, j-1)
-            if i == 0 and j == 0:
-                c = d
             cost[i, j] = c
             row[j + 1] = c
             left = c

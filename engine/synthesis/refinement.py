@@ -131,7 +131,7 @@ class _Settings:
     loss_lo: float
     loss_span: float
     free_ends: bool
-    backtrack: int = 0
+    backtrack: int
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,14 +218,14 @@ def _residuals(coupler: np.ndarray, n_valid, n_back, closed, state: _State, fixe
     terms: (the path's target points (L, 2), their pose indices (L,), mean (2,), rms,
     (f_path, f_cv, f_jerk)) of `_round`."""
     n, nv = coupler.shape[0], state.trajectory.shape[0]
-    f_path, f_cv, f_jerk = terms[4]
+    smooth = bad.size > 2 * terms[1].size  # the smoothness blocks follow the path's pairs
     paths, ok = np.empty((n, nv, 2)), np.empty(n, dtype=bool)
-    speeds = np.empty((n, nv - 1 if f_cv > 0.0 or f_jerk > 0.0 else 0))
+    speeds = np.empty((n, nv - 1 if smooth else 0))
     trial_paths(coupler, n_valid, n_back, closed, fixed, state.n_backward, MIN_POSES, paths, speeds, ok)
     with np.errstate(all="ignore"):  # rows not ok hold anything; a trial that stands still
         s_bar = speeds.mean(axis=1) if speeds.shape[1] else np.zeros(n)
     out = np.empty((n, bad.size))
-    trial_residuals(paths, speeds, s_bar, ok, *terms[:4], f_path, f_cv, f_jerk, bad, out)
+    trial_residuals(paths, speeds, s_bar, ok, *terms[:4], *terms[4], bad, out)
     return out
 
 
@@ -239,9 +239,9 @@ def _round(cfg: _Settings, state: _State, max_nfev: int, counter: list) -> np.nd
     terms = (np.ascontiguousarray(target_n[ti]), np.ascontiguousarray(pk, dtype=np.int64),
              np.asarray(mean, dtype=np.float64), float(rms), factors)
     nv = state.trajectory.shape[0]
-    n_res = 2 * len(pk) + (3 * nv - 7 if factors[1] > 0.0 or factors[2] > 0.0 else 0)
-    one = np.ones(1, dtype=np.int64)
-    r_start = _residuals(state.trajectory[None], one * nv, one * state.n_backward,
+    smooth = factors[1] > 0.0 or factors[2] > 0.0
+    n_res = 2 * len(pk) + ((nv - 1) + 2 * (nv - 3) if smooth else 0)  # path, CV_s, jerk blocks
+    r_start = _residuals(state.trajectory[None], np.array([nv]), np.array([state.n_backward]),
                          np.array([state.closed]), state, True, terms, np.zeros(n_res))[0]
     bad = PENALTY * (np.abs(r_start) + 1.0)
     fixed = state.closed or not cfg.free_ends
